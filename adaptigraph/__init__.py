@@ -1,0 +1,1 @@
+"""AdaptiGraph: material-conditioned graph dynamics with few-shot physical property adaptation."""

@@ -1,0 +1,189 @@
+"""The `adaptigraph` command line: one subcommand per flow; `--json` prints one JSON object on stdout.
+
+Logs and progress go to stderr. Prefect and MLflow are imported only after the embedded defaults are set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+
+from adaptigraph.settings import configure_environment
+
+
+class UsageError(ValueError):
+    """A bad command-line value; the message is one line."""
+
+
+def _pair(text: str, what: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise UsageError(f"{what} {text!r}: expected NAME=VALUE")
+    return name, value
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"{what}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise UsageError(f"{what}: {text!r} is not finite")
+    return value
+
+
+def parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
+    """`NAME=LOW:HIGH` items -> {name: (low, high)}."""
+    out = {}
+    for item in items or []:
+        name, value = _pair(item, "--range")
+        low, sep, high = value.partition(":")
+        if not sep:
+            raise UsageError(f"--range {item!r}: expected NAME=LOW:HIGH")
+        out[name] = (_number(low, f"--range {name} low"), _number(high, f"--range {name} high"))
+    return out
+
+
+def parse_effects(items: list[str] | None) -> dict[str, float]:
+    """`NAME=VALUE` items -> {name: value}."""
+    return {name: _number(value, f"--effect {name}") for name, value in map(lambda i: _pair(i, "--effect"), items or [])}
+
+
+# ---- subcommands --------------------------------------------------------------------------
+def cmd_registry(args: argparse.Namespace) -> dict:
+    from registry import load_registry
+
+    registry = load_registry(args.registry)
+    out = {"materials": {name: m.model_dump(mode="json") for name, m in registry.materials.items()}}
+    if not args.json:
+        for name, m in registry.materials.items():
+            print(f"{name}: {m.description}  [simulator {m.simulator}, tool {m.tool.kind}]", file=sys.stderr)
+            for label, table in (("property", m.properties), ("geometry", m.geometry)):
+                for pname, q in table.items():
+                    print(f"  {label:9s} {pname:15s} {q.unit:8s} range {list(q.range)} ({q.sampling}), "
+                          f"bounds {list(q.bounds)}  {q.description}", file=sys.stderr)
+            for ename, e in m.effects.items():
+                print(f"  effect    {ename:15s} {e.unit:8s} default {e.default}, range {list(e.range)}  "
+                      f"{e.description}", file=sys.stderr)
+            print("  profiles  " + ", ".join(f"{p} ({v.episodes}x{v.pushes})" for p, v in m.profiles.items()),
+                  file=sys.stderr)
+    return out
+
+
+def cmd_validate(args: argparse.Namespace) -> dict:
+    from adaptigraph.episodes import validate_file
+    from registry import load_registry
+
+    summary = validate_file(args.file)
+    summary["registered_material"] = summary["material"] in load_registry().materials
+    if not args.json:
+        print(f"{args.file}: valid ({summary['material']}, {summary['episodes']} episodes, "
+              f"{summary['pushes']} pushes, {summary['frames']} frames)", file=sys.stderr)
+        if not summary["registered_material"]:
+            print(f"note: material {summary['material']!r} is not declared in the registry", file=sys.stderr)
+    return summary
+
+
+def cmd_generate(args: argparse.Namespace) -> dict:
+    from registry import resolve
+
+    ranges, effects = parse_ranges(args.range) or None, parse_effects(args.effect) or None
+    resolve(args.material, args.profile, ranges, effects)  # fail fast, before Prefect starts
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be at least 1")
+    from flows.generate import generate
+
+    ref = generate(material=args.material, profile=args.profile, seed=args.seed, out=args.out,
+                   ranges=ranges, effects=effects, workers=args.workers, progress=not args.no_progress)
+    out = {"dataset": ref["path"], "sha256": ref["sha256"], "size": ref["size"], "episodes": ref["episodes"],
+           "cache_hit": ref["cache_hit"]}
+    if not args.json:
+        print(f"dataset: {out['dataset']} ({out['episodes']} episodes, "
+              f"{'cache hit' if out['cache_hit'] else 'generated'})", file=sys.stderr)
+    return out
+
+
+def cmd_demo(args: argparse.Namespace) -> dict:
+    args.material, args.profile, args.seed, args.out = "rope", args.profile, 0, None
+    args.range = args.effect = None
+    args.workers, args.no_progress = None, False
+    return {"generate": cmd_generate(args)}
+
+
+# ---- parser -------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="adaptigraph", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add(name: str, fn: Callable, help_text: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        p.set_defaults(fn=fn)
+        return p
+
+    p = add("registry", cmd_registry, "list materials with their properties, effects and profiles")
+    p.add_argument("--registry", help="registry YAML file (default: $ADAPTIGRAPH_REGISTRY or the packaged one)")
+    p = add("validate", cmd_validate, "check an episode file against the format spec")
+    p.add_argument("file")
+    p = add("generate", cmd_generate, "simulate a data set (cached: reruns with the same inputs are free)")
+    p.add_argument("--material", required=True)
+    p.add_argument("--profile", default="quick", help="data profile from the registry (tiny|quick|paper)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="folder for the data set (default: $ADAPTIGRAPH_HOME/data/datasets)")
+    p.add_argument("--range", action="append", metavar="NAME=LOW:HIGH", help="override a sampling range")
+    p.add_argument("--effect", action="append", metavar="NAME=VALUE", help="set an effect away from its default")
+    p.add_argument("--workers", type=int, help="simulation processes (default: one per core)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p = add("demo", cmd_demo, "the main job on embedded defaults: a quick rope data set")
+    p.add_argument("--profile", default="quick")
+    return parser
+
+
+def _known_errors() -> tuple[type[BaseException], ...]:
+    from adaptigraph.episodes import EpisodeFormatError
+    from registry import RegistryError
+
+    return UsageError, RegistryError, EpisodeFormatError, FileNotFoundError
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    started = time.perf_counter()
+    args = build_parser().parse_args(argv)
+    configure_environment()
+    signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
+    # In --json mode everything but the result (Prefect and taichi logs, subprocess output) goes to stderr.
+    result_fd = os.dup(1) if args.json else None
+    if args.json:
+        sys.stdout.flush()
+        os.dup2(2, 1)
+    code, payload = 0, None
+    try:
+        with contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext():
+            payload = args.fn(args)
+        payload["seconds"] = round(time.perf_counter() - started, 3)
+    except _known_errors() as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"adaptigraph {args.command}: error: {message}", file=sys.stderr)
+        code, payload = 2, {"error": message}
+    except KeyboardInterrupt:
+        print(f"adaptigraph {args.command}: interrupted; nothing partial was kept", file=sys.stderr)
+        code, payload = 130, {"error": "interrupted"}
+    if result_fd is not None:
+        with os.fdopen(result_fd, "w") as out:
+            out.write(json.dumps(payload, sort_keys=True) + "\n")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

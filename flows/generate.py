@@ -1,0 +1,31 @@
+"""Flow: a simulated data set for one material and profile (a cache hit when nothing changed)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from prefect import flow
+
+from adaptigraph.settings import data_dir
+from registry import resolve
+from tasks.data import generate_data, reference_ok
+
+
+@flow(name="generate")
+def generate(material: str, profile: str = "quick", seed: int = 0, out: str | None = None,
+             ranges: dict[str, tuple[float, float]] | None = None,
+             effects: dict[str, float] | None = None, workers: int | None = None,
+             progress: bool = True) -> dict:
+    """Generate (or reuse) a data set; returns its reference plus `cache_hit` and `seconds`."""
+    start = time.perf_counter()
+    spec, effects = resolve(material, profile, ranges, effects)
+    args = dict(material_json=spec.model_dump_json(), profile=profile, seed=seed,
+                out_dir=str(out or data_dir() / "datasets"), effects=effects,
+                workers=workers or os.cpu_count() or 1, progress=progress)
+    state = generate_data(**args, return_state=True)
+    ref, cache_hit = state.result(), state.name == "Cached"
+    if cache_hit and not reference_ok(ref):  # the cached file was deleted or changed since
+        state = generate_data.with_options(refresh_cache=True)(**args, return_state=True)
+        ref, cache_hit = state.result(), False
+    return {**ref, "cache_hit": cache_hit, "seconds": round(time.perf_counter() - start, 3)}

@@ -1,0 +1,61 @@
+# The one place where materials are declared. Loaded with yaml.safe_load and validated
+# by registry/schema.py. Adding a property or an effect to a material is an edit here:
+# move a name between `effects` and `properties` (giving it bounds, a range and a
+# sampling law) and every stage picks it up. Units are SI.
+version: 1
+materials:
+  rope:
+    description: >-
+      Rope on a table pushed by a vertical stick. PBD stretch, contacts and Coulomb
+      table friction, explicit discrete-rod bending force.
+    simulator: taichi_rope
+    tool: {kind: stick, radius: 0.01, particles: 1}
+    particles:
+      simulated: 40      # 0.6-0.8 cm segments: fine enough for bending, cheap enough for 1000 episodes
+      recorded: 30       # farthest-point sampled, identities fixed per episode (the paper keeps <= 100)
+    properties:
+      stiffness:
+        unit: N*m^2
+        description: bending stiffness EI
+        bounds: [1.0e-6, 1.0e-1]
+        range: [1.0e-5, 5.0e-3]   # above ~5e-3 a 30 cm rope pushes like a rigid rod
+        sampling: log_uniform
+    effects:
+      table_friction:
+        unit: "1"
+        description: Coulomb friction coefficient between rope and table (static = kinetic)
+        default: 0.5
+        range: [0.05, 1.5]
+      mass:
+        unit: kg
+        description: total mass of the rope
+        default: 0.02
+        range: [0.005, 0.1]
+      damping:
+        unit: 1/s
+        description: linear velocity damping (air drag and internal losses)
+        default: 1.0
+        range: [0.0, 20.0]
+      table_tilt:
+        unit: rad
+        description: table tilt about the y axis; positive tilts gravity towards +x
+        default: 0.0
+        range: [-0.35, 0.35]
+    geometry:
+      length: {unit: m, description: rope length, bounds: [0.05, 1.0], range: [0.25, 0.30]}
+      radius: {unit: m, description: rope radius (half thickness), bounds: [0.001, 0.02], range: [0.004, 0.006]}
+      curvature: {unit: 1/m, description: amplitude of the initial curvature, bounds: [0.0, 50.0], range: [0.0, 12.0]}
+    interaction:
+      sampler: push_through
+      push_length: [0.08, 0.15]
+      start_clearance: 0.02
+      tool_speed: 0.1
+      settle_time: 0.5
+      frame_rate: 30
+      workspace: [-0.35, 0.35, -0.225, 0.225]   # 70 cm x 45 cm table
+    steps:
+      tool_travel: 0.015
+    profiles:
+      tiny: {description: "tests: seconds", episodes: 4, pushes: 2}
+      quick: {description: "demo: minutes", episodes: 200, pushes: 5}
+      paper: {description: "the paper's scale", episodes: 1000, pushes: 5}

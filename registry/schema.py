@@ -1,0 +1,215 @@
+"""Typed, validated declarations of materials: properties φ, candidate effects, tools, data profiles.
+
+Data only; behaviour that varies by material (simulator, push sampler) is registered by name in `sim/`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+Name = str  # registry keys are plain strings everywhere; no magic integers
+
+
+class RegistryError(ValueError):
+    """A registry file or look-up that breaks a rule; the message is one line."""
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Quantity(_Frozen):
+    """A sampled physical quantity: a property φ or a geometry parameter of the object."""
+
+    unit: str
+    description: str = ""
+    bounds: tuple[float, float] = Field(description="physically admissible values; ranges must lie inside")
+    range: tuple[float, float] = Field(description="values sampled for training data")
+    sampling: Literal["uniform", "log_uniform"] = "uniform"
+
+    @model_validator(mode="after")
+    def _check(self) -> Quantity:
+        lo, hi = self.bounds
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"bounds {list(self.bounds)} must be finite with low < high")
+        r_lo, r_hi = self.range
+        if not (r_lo <= r_hi):
+            raise ValueError(f"range {list(self.range)} must have low <= high")
+        if r_lo < lo or r_hi > hi:
+            raise ValueError(f"range {list(self.range)} lies outside the declared bounds {list(self.bounds)}")
+        if self.sampling == "log_uniform" and lo <= 0:
+            raise ValueError(f"log_uniform sampling needs positive bounds, got {list(self.bounds)}")
+        return self
+
+    def _scale(self, value: np.ndarray | float) -> np.ndarray | float:
+        return np.log(value) if self.sampling == "log_uniform" else value
+
+    def _unscale(self, value: np.ndarray | float) -> np.ndarray | float:
+        return np.exp(value) if self.sampling == "log_uniform" else value
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """One value drawn by the declared sampling law over `range`."""
+        lo, hi = (self._scale(v) for v in self.range)
+        return float(self._unscale(rng.uniform(lo, hi)))
+
+    def normalize(self, value: np.ndarray | float) -> np.ndarray | float:
+        """Map registry units to [0, 1] over `range`, in the sampling law's scale (log for log_uniform)."""
+        lo, hi = (self._scale(v) for v in self.range)
+        if hi == lo:
+            return np.zeros_like(value, dtype=float) if isinstance(value, np.ndarray) else 0.0
+        return (self._scale(value) - lo) / (hi - lo)
+
+    def denormalize(self, unit_value: np.ndarray | float) -> np.ndarray | float:
+        """Inverse of `normalize`; values outside [0, 1] extrapolate in the same scale."""
+        lo, hi = (self._scale(v) for v in self.range)
+        return self._unscale(lo + unit_value * (hi - lo))
+
+
+class Effect(_Frozen):
+    """A physical setting the model treats as fixed at `default` (a candidate missing effect)."""
+
+    unit: str
+    description: str = ""
+    default: float
+    range: tuple[float, float] = Field(description="admissible values, e.g. for hidden-effect data")
+
+    @model_validator(mode="after")
+    def _check(self) -> Effect:
+        lo, hi = self.range
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f"range {list(self.range)} must be finite with low <= high")
+        if not lo <= self.default <= hi:
+            raise ValueError(f"default {self.default} lies outside range {list(self.range)}")
+        return self
+
+
+class Tool(_Frozen):
+    kind: Literal["stick", "board", "gripper"]
+    radius: float = Field(gt=0, description="m; stick radius, or board half-width")
+    particles: int = Field(ge=1, description="tool nodes in the graph (stick 1, board 5, gripper 1-2)")
+
+
+class Particles(_Frozen):
+    simulated: int = Field(ge=2, description="particles the simulator integrates")
+    recorded: int = Field(ge=1, description="particles kept in the episode file by farthest-point sampling")
+
+    @model_validator(mode="after")
+    def _check(self) -> Particles:
+        if self.recorded > self.simulated:
+            raise ValueError(f"recorded {self.recorded} exceeds simulated {self.simulated}")
+        return self
+
+
+class Interaction(_Frozen):
+    """How random interactions are drawn and recorded."""
+
+    sampler: Name = Field(description="push sampler registered in sim/ by this name")
+    push_length: tuple[float, float] = Field(description="m, tool travel of one push")
+    start_clearance: float = Field(ge=0, description="m, tool axis to nearest object particle at push start")
+    tool_speed: float = Field(gt=0, description="m/s")
+    settle_time: float = Field(ge=0, description="s recorded after the tool stops")
+    frame_rate: float = Field(gt=0, description="Hz of recorded frames")
+    workspace: tuple[float, float, float, float] = Field(description="x_min, x_max, y_min, y_max in m")
+
+    @model_validator(mode="after")
+    def _check(self) -> Interaction:
+        lo, hi = self.push_length
+        if not 0 < lo <= hi:
+            raise ValueError(f"push_length {list(self.push_length)} must satisfy 0 < low <= high")
+        x0, x1, y0, y1 = self.workspace
+        if not (x0 < x1 and y0 < y1):
+            raise ValueError(f"workspace {list(self.workspace)} must have x_min < x_max and y_min < y_max")
+        return self
+
+
+class Steps(_Frozen):
+    tool_travel: float = Field(gt=0, description="m of tool travel per model step (one step per ~1-2 cm)")
+
+
+class Profile(_Frozen):
+    description: str = ""
+    episodes: int = Field(ge=1)
+    pushes: int = Field(ge=1, description="interactions per episode")
+
+
+class Material(_Frozen):
+    name: Name
+    description: str = ""
+    simulator: Name = Field(description="simulator registered in sim/ by this name")
+    tool: Tool
+    particles: Particles
+    properties: dict[Name, Quantity] = Field(description="φ: what the model is conditioned on")
+    effects: dict[Name, Effect] = Field(default_factory=dict)
+    geometry: dict[Name, Quantity] = Field(default_factory=dict, description="object shape randomization")
+    interaction: Interaction
+    steps: Steps
+    profiles: dict[Name, Profile]
+
+    @model_validator(mode="after")
+    def _check(self) -> Material:
+        if not self.properties:
+            raise ValueError("at least one property must be declared")
+        both = sorted(set(self.properties) & set(self.effects))
+        if both:
+            raise ValueError(f"{both} declared both as property and as effect; a name is one or the other")
+        return self
+
+    def physical_parameters(self, properties: dict[str, float], effects: dict[str, float] | None = None) -> dict[str, float]:
+        """Every simulator parameter: effect defaults, overridden by `effects`, plus the properties."""
+        merged = {name: e.default for name, e in self.effects.items()}
+        merged.update(effects or {})
+        merged.update(properties)
+        return merged
+
+    def with_ranges(self, ranges: dict[str, tuple[float, float]]) -> Material:
+        """A copy with property/geometry sampling ranges replaced; validated against the declared bounds."""
+        props, geometry = dict(self.properties), dict(self.geometry)
+        for name, new_range in ranges.items():
+            table = props if name in props else geometry if name in geometry else None
+            if table is None:
+                known = sorted(props) + sorted(geometry)
+                raise RegistryError(f"material {self.name!r} has no property or geometry {name!r} (known: {', '.join(known)})")
+            try:
+                table[name] = Quantity.model_validate({**table[name].model_dump(), "range": tuple(new_range)})
+            except ValidationError as exc:
+                raise RegistryError(f"material {self.name!r}, {name}: {exc.errors()[0]['msg'].removeprefix('Value error, ')}") from None
+        return self.model_validate({**self.model_dump(), "properties": props, "geometry": geometry})
+
+    def check_effects(self, effects: dict[str, float]) -> dict[str, float]:
+        """Validate effect overrides (name known, value finite and within range); returns them as floats."""
+        out = {}
+        for name, value in effects.items():
+            if name not in self.effects:
+                raise RegistryError(f"material {self.name!r} has no effect {name!r} (known: {', '.join(sorted(self.effects))})")
+            lo, hi = self.effects[name].range
+            value = float(value)
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise RegistryError(f"effect {name}={value} lies outside its range [{lo}, {hi}] {self.effects[name].unit}")
+            out[name] = value
+        return out
+
+
+class Registry(_Frozen):
+    version: Literal[1]
+    materials: dict[Name, Material]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _name_materials(cls, data: dict) -> dict:
+        if isinstance(data, dict) and isinstance(data.get("materials"), dict):
+            data = dict(data)
+            data["materials"] = {
+                k: ({"name": k, **v} if isinstance(v, dict) else v) for k, v in data["materials"].items()
+            }
+        return data
+
+    @model_validator(mode="after")
+    def _check_names(self) -> Registry:
+        for key, material in self.materials.items():
+            if material.name != key:
+                raise ValueError(f"material {key!r} declares name {material.name!r}; they must match")
+        return self

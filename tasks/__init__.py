@@ -1,0 +1,1 @@
+"""Thin Prefect tasks over the library: load, call, write atomically, log, return a small reference."""

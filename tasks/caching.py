@@ -1,0 +1,32 @@
+"""Cache policies whose keys cover the library code a task calls (TASK_SOURCE sees only the task)."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+from pathlib import Path
+
+from prefect.cache_policies import INPUTS, TASK_SOURCE, CacheKeyFnPolicy, CachePolicy
+
+
+@functools.lru_cache(maxsize=None)
+def code_digest(*modules: str) -> str:
+    """sha256 over the source of the named modules or packages (every .py file, in path order)."""
+    digest = hashlib.sha256()
+    for name in sorted(modules):
+        module = importlib.import_module(name)
+        origin = Path(module.__file__)
+        files = sorted(origin.parent.rglob("*.py")) if origin.name == "__init__.py" else [origin]
+        for path in files:
+            digest.update(str(path.relative_to(origin.parent)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def code_policy(*modules: str, ignore: tuple[str, ...] = ()) -> CachePolicy:
+    """INPUTS (less `ignore`) + TASK_SOURCE + a digest of `modules`' source."""
+    inputs = INPUTS
+    for name in ignore:
+        inputs = inputs - name
+    return inputs + TASK_SOURCE + CacheKeyFnPolicy(cache_key_fn=lambda *_: code_digest(*modules))

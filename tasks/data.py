@@ -1,0 +1,41 @@
+"""Prefect task: simulated data sets, content-addressed and cached on registry entry, profile, seed and code."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from prefect import task
+
+from adaptigraph.hashing import file_sha256, value_sha256
+from registry import Material, get_profile
+from tasks.caching import code_digest, code_policy
+
+DATA_CODE = ("sim", "registry", "adaptigraph.episodes", "adaptigraph.pointcloud")
+
+
+def dataset_name(material: Material, profile: str, seed: int, effects: dict | None) -> str:
+    """File name keyed by everything that determines the bytes, the simulator's source included."""
+    key = value_sha256([material.model_dump(mode="json"), profile, seed, effects or {}, code_digest(*DATA_CODE)])
+    return f"{material.name}-{profile}-seed{seed}-{key[:16]}.h5"
+
+
+def reference_ok(ref: dict) -> bool:
+    """True when the referenced file still exists with the recorded content."""
+    path = Path(ref["path"])
+    return path.is_file() and path.stat().st_size == ref["size"] and file_sha256(path) == ref["sha256"]
+
+
+@task(name="generate_data", cache_policy=code_policy(*DATA_CODE, ignore=("workers", "progress")),
+      persist_result=True, result_serializer="json")
+def generate_data(material_json: str, profile: str, seed: int, out_dir: str,
+                  effects: dict[str, float] | None = None, workers: int = 1, progress: bool = True) -> dict:
+    """Simulate a data set into `out_dir`; returns {path, sha256, size, episodes, material, profile, seed}."""
+    from sim.dataset import generate_dataset
+
+    material = Material.model_validate_json(material_json)
+    spec = get_profile(material, profile)
+    path = Path(out_dir) / dataset_name(material, profile, seed, effects)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    generate_dataset(material, spec, seed, path, workers=workers, effects=effects, progress=progress)
+    return {"path": str(path), "sha256": file_sha256(path), "size": path.stat().st_size,
+            "episodes": spec.episodes, "material": material.name, "profile": profile, "seed": seed}

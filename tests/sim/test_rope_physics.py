@@ -1,0 +1,77 @@
+"""The rope simulator against closed-form mechanics: Euler-Bernoulli cantilever, Coulomb incline."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.rope import GRAVITY, RopeSimulator
+
+RADIUS = 0.005
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return RopeSimulator(max_particles=64)
+
+
+def params(**overrides):
+    base = dict(stiffness=1e-3, table_friction=0.5, mass=0.02, damping=0.0, table_tilt=0.0)
+    return {**base, **overrides}
+
+
+def straight(n, length, axis=0, height=RADIUS):
+    x = np.zeros((n, 3))
+    x[:, axis] = np.linspace(0.0, length, n)
+    x[:, 2] = height
+    return x
+
+
+@pytest.mark.parametrize("ei", [0.03, 0.1])
+def test_cantilever_tip_deflection_matches_euler_bernoulli(sim, ei):
+    n, length, mass = 40, 0.2, 0.02
+    clamped = np.zeros(n, bool)
+    clamped[:2] = True  # clamped end: the first segment is held horizontal
+    sim.reset(straight(n, length, height=0.5), RADIUS, params(stiffness=ei, mass=mass, damping=60.0),
+              clamped=clamped, table=False)
+    sim.advance(0.6)
+    assert np.abs(sim.velocities()).max() < 1e-6, "beam must be at rest before comparing with statics"
+    w = mass * GRAVITY / length  # weight per unit length, N/m
+    expected = w * length**4 / (8 * ei)  # δ = wL⁴/(8EI)
+    assert expected < 0.05 * length, "test must stay in the small-deflection regime"
+    deflection = 0.5 - sim.positions()[-1, 2]
+    assert deflection == pytest.approx(expected, rel=0.05)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+@pytest.mark.parametrize("tilt, mu", [(0.3, 0.1), (0.25, 0.05)])
+def test_sliding_down_incline_accelerates_at_coulomb_rate(sim, tilt, mu, axis):
+    x = straight(30, 0.25, axis=axis)
+    sim.reset(x, RADIUS, params(table_friction=mu, table_tilt=tilt))
+    duration = 0.5
+    sim.advance(duration)
+    moved = sim.positions()[:, 0].mean() - x[:, 0].mean()
+    a = GRAVITY * (math.sin(tilt) - mu * math.cos(tilt))  # a = g(sinθ − μ_k cosθ)
+    assert moved == pytest.approx(0.5 * a * duration**2, rel=0.05)
+    assert np.allclose(sim.positions()[:, 1], x[:, 1], atol=1e-9), "no motion across the slope"
+
+
+@pytest.mark.parametrize("tilt, mu", [(0.3, 0.4), (0.2, 0.25)])
+def test_no_sliding_when_tan_theta_below_mu(sim, tilt, mu):
+    assert math.tan(tilt) < mu
+    x = straight(30, 0.25)
+    sim.reset(x, RADIUS, params(table_friction=mu, table_tilt=tilt))
+    sim.advance(0.5)
+    assert np.abs(sim.positions() - x).max() < 1e-9
+
+
+def test_changing_parameters_needs_no_recompile(sim):
+    sim.reset(straight(30, 0.25), RADIUS, params())
+    sim.advance(0.05)
+    compiled = sim._run._primal.compiled_kernels  # taichi's cache of compiled instances of this kernel
+    before = len(compiled)
+    assert before >= 1
+    for ei in (1e-5, 1e-3):
+        sim.reset(straight(20, 0.2), 0.004, params(stiffness=ei, table_friction=0.9, table_tilt=0.1, mass=0.05))
+        sim.advance(0.05)
+    assert len(compiled) == before

@@ -1,0 +1,37 @@
+"""Imports point one way: flows -> tasks -> library. The library never imports prefect or mlflow."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARY = ["sim", "registry", "adaptigraph"]
+APPLICATION = {"adaptigraph/cli.py"}  # the command line runs flows, so it may import them (lazily)
+FORBIDDEN = {"prefect", "mlflow", "tasks", "flows"}
+
+
+def imported_roots(path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module.split(".")[0]
+
+
+def test_library_never_imports_orchestration():
+    offenders = []
+    for package in LIBRARY:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = str(path.relative_to(ROOT))
+            if rel in APPLICATION:
+                continue
+            bad = FORBIDDEN & set(imported_roots(path))
+            if bad:
+                offenders.append(f"{rel}: {sorted(bad)}")
+    assert not offenders, offenders
+    assert sum(1 for p in LIBRARY for _ in (ROOT / p).rglob("*.py")) > 10  # the scan really saw the library
+
+
+def test_tasks_never_import_flows():
+    for path in sorted((ROOT / "tasks").rglob("*.py")):
+        assert "flows" not in set(imported_roots(path)), path
