@@ -110,11 +110,47 @@ def cmd_generate(args: argparse.Namespace) -> dict:
     return out
 
 
+def cmd_train(args: argparse.Namespace) -> dict:
+    from adaptigraph.dynamics.config import VARIANTS
+    from registry import resolve
+
+    resolve(args.material, args.profile)  # fail fast, before Prefect starts
+    if args.variant not in VARIANTS:
+        raise UsageError(f"--variant {args.variant!r}: choose one of {', '.join(VARIANTS)}")
+    if args.epochs is not None and args.epochs < 1:
+        raise UsageError(f"--epochs {args.epochs}: must be at least 1")
+    from flows.models import train
+
+    ref = train(material=args.material, profile=args.profile, variant=args.variant, seed=args.seed,
+                epochs=args.epochs, progress=not args.no_progress)
+    out = {"model_uri": ref["model_uri"], "run_id": ref["run_id"], "cache_hit": ref["cache_hit"],
+           "model_file": ref["path"], "dataset": ref["dataset"]["path"]}
+    if not args.json:
+        print(f"model: {out['model_uri']} (run {out['run_id']}, {'cache hit' if out['cache_hit'] else 'trained'})",
+              file=sys.stderr)
+    return out
+
+
+def cmd_evaluate(args: argparse.Namespace) -> dict:
+    from adaptigraph.dynamics.io import load_model
+    from tasks.tracking import resolve_model
+
+    load_model(resolve_model(args.model))  # fail fast on a bad reference or file, before Prefect starts
+    from flows.models import evaluate
+
+    result = evaluate(model=args.model, progress=not args.no_progress)
+    print(result["table"], file=sys.stderr)
+    return {"methods": result["methods"], "gaps": result["gaps"], "run_id": result["run_id"]}
+
+
 def cmd_demo(args: argparse.Namespace) -> dict:
-    args.material, args.profile, args.seed, args.out = "rope", args.profile, 0, None
-    args.range = args.effect = None
-    args.workers, args.no_progress = None, False
-    return {"generate": cmd_generate(args)}
+    args.material, args.seed, args.out, args.range, args.effect = "rope", 0, None, None, None
+    args.workers, args.no_progress, args.variant, args.epochs = None, False, "ours", None
+    data = cmd_generate(args)
+    model = cmd_train(args)
+    args.model = model["model_uri"]
+    evaluation = cmd_evaluate(args)
+    return {"generate": data, "train": model, "evaluate": evaluation}
 
 
 # ---- parser -------------------------------------------------------------------------------
@@ -141,16 +177,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--effect", action="append", metavar="NAME=VALUE", help="set an effect away from its default")
     p.add_argument("--workers", type=int, help="simulation processes (default: one per core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p = add("demo", cmd_demo, "the main job on embedded defaults: a quick rope data set")
+    p = add("train", cmd_train, "train a model variant on a material's data (cached; registered in MLflow)")
+    p.add_argument("--material", required=True)
+    p.add_argument("--profile", default="quick", help="data profile, also choosing the training budget")
+    p.add_argument("--variant", default="ours", help="ours | separate_gnn | unified_gnn")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, help="override the profile's training epochs")
+    p.add_argument("--no-progress", action="store_true")
+    p = add("evaluate", cmd_evaluate, "compare a model with the baselines on held-out objects")
+    p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
+    p.add_argument("--no-progress", action="store_true")
+    p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
     p.add_argument("--profile", default="quick")
     return parser
 
 
 def _known_errors() -> tuple[type[BaseException], ...]:
+    from adaptigraph.dynamics.config import ModelInputError
+    from adaptigraph.dynamics.io import ModelFileError
+    from adaptigraph.dynamics.train import TrainingDiverged
     from adaptigraph.episodes import EpisodeFormatError
     from registry import RegistryError
 
-    return UsageError, RegistryError, EpisodeFormatError, FileNotFoundError
+    known = [UsageError, RegistryError, EpisodeFormatError, FileNotFoundError, ModelFileError, TrainingDiverged,
+             ModelInputError]
+    if "tasks.tracking" in sys.modules:
+        known.append(sys.modules["tasks.tracking"].ModelReferenceError)
+    return tuple(known)
 
 
 def _terminate(signum, frame):

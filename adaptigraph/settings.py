@@ -29,6 +29,7 @@ def configure_environment() -> Path:
         HOME_VARIABLE: str(home),
         "PREFECT_HOME": str(home / "prefect"),
         "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "90",  # a busy 2-core machine starts it slowly
         "PREFECT_SERVER_UI_SHOW_PROMOTIONAL_CONTENT": "false",
         "PREFECT_LOCAL_STORAGE_PATH": str(home / "prefect" / "results"),
         "MLFLOW_TRACKING_URI": f"sqlite:///{home / 'mlflow.db'}",

@@ -8,6 +8,7 @@ import time
 from prefect import flow
 
 from adaptigraph.settings import data_dir
+from flows.common import cached_call
 from registry import resolve
 from tasks.data import generate_data, reference_ok
 
@@ -23,9 +24,5 @@ def generate(material: str, profile: str = "quick", seed: int = 0, out: str | No
     args = dict(material_json=spec.model_dump_json(), profile=profile, seed=seed,
                 out_dir=str(out or data_dir() / "datasets"), effects=effects,
                 workers=workers or os.cpu_count() or 1, progress=progress)
-    state = generate_data(**args, return_state=True)
-    ref, cache_hit = state.result(), state.name == "Cached"
-    if cache_hit and not reference_ok(ref):  # the cached file was deleted or changed since
-        state = generate_data.with_options(refresh_cache=True)(**args, return_state=True)
-        ref, cache_hit = state.result(), False
+    ref, cache_hit = cached_call(generate_data, reference_ok, **args)  # regenerates a deleted file
     return {**ref, "cache_hit": cache_hit, "seconds": round(time.perf_counter() - start, 3)}

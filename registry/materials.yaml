@@ -55,6 +55,11 @@ materials:
       workspace: [-0.35, 0.35, -0.225, 0.225]   # 70 cm x 45 cm table
     steps:
       tool_travel: 0.015
+    graph:
+      object_radius: 0.05      # the original rope graph: r = 5 cm, k = 10
+      object_neighbours: 10
+      tool_radius: 0.04        # stick radius + rope radius + up to one step of travel
+      tool_neighbours: 10
     profiles:
       tiny: {description: "tests: seconds", episodes: 4, pushes: 2}
       quick: {description: "demo: minutes", episodes: 200, pushes: 5}

@@ -18,6 +18,19 @@ class RegistryError(ValueError):
     """A registry file or look-up that breaks a rule; the message is one line."""
 
 
+def to_unit(value, low: float, high: float, log: bool):
+    """[low, high] -> [0, 1], linearly in log(value) when `log`; the one normalization of properties."""
+    lo, hi, v = (np.log(x) for x in (low, high, value)) if log else (low, high, value)
+    return (v - lo) / (hi - lo) if hi > lo else v * 0.0
+
+
+def from_unit(unit_value, low: float, high: float, log: bool):
+    """Inverse of `to_unit`; values outside [0, 1] extrapolate in the same scale."""
+    lo, hi = (np.log(low), np.log(high)) if log else (low, high)
+    value = lo + unit_value * (hi - lo)
+    return np.exp(value) if log else value
+
+
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -45,28 +58,17 @@ class Quantity(_Frozen):
             raise ValueError(f"log_uniform sampling needs positive bounds, got {list(self.bounds)}")
         return self
 
-    def _scale(self, value: np.ndarray | float) -> np.ndarray | float:
-        return np.log(value) if self.sampling == "log_uniform" else value
-
-    def _unscale(self, value: np.ndarray | float) -> np.ndarray | float:
-        return np.exp(value) if self.sampling == "log_uniform" else value
-
     def sample(self, rng: np.random.Generator) -> float:
         """One value drawn by the declared sampling law over `range`."""
-        lo, hi = (self._scale(v) for v in self.range)
-        return float(self._unscale(rng.uniform(lo, hi)))
+        return float(from_unit(rng.uniform(0.0, 1.0), *self.range, self.sampling == "log_uniform"))
 
     def normalize(self, value: np.ndarray | float) -> np.ndarray | float:
         """Map registry units to [0, 1] over `range`, in the sampling law's scale (log for log_uniform)."""
-        lo, hi = (self._scale(v) for v in self.range)
-        if hi == lo:
-            return np.zeros_like(value, dtype=float) if isinstance(value, np.ndarray) else 0.0
-        return (self._scale(value) - lo) / (hi - lo)
+        return to_unit(value, *self.range, self.sampling == "log_uniform")
 
     def denormalize(self, unit_value: np.ndarray | float) -> np.ndarray | float:
         """Inverse of `normalize`; values outside [0, 1] extrapolate in the same scale."""
-        lo, hi = (self._scale(v) for v in self.range)
-        return self._unscale(lo + unit_value * (hi - lo))
+        return from_unit(unit_value, *self.range, self.sampling == "log_uniform")
 
 
 class Effect(_Frozen):
@@ -130,10 +132,22 @@ class Steps(_Frozen):
     tool_travel: float = Field(gt=0, description="m of tool travel per model step (one step per ~1-2 cm)")
 
 
+class Graph(_Frozen):
+    """How the model's graph is built: radius test combined with top-k nearest, rebuilt every step."""
+
+    object_radius: float = Field(gt=0, description="m, object-object edges")
+    object_neighbours: int = Field(ge=1, description="at most this many nearest object senders per particle")
+    tool_radius: float = Field(gt=0, description="m, tool-to-object edges (tool axis to particle centre)")
+    tool_neighbours: int = Field(ge=1, description="at most this many object receivers per tool node")
+
+
 class Profile(_Frozen):
     description: str = ""
     episodes: int = Field(ge=1)
     pushes: int = Field(ge=1, description="interactions per episode")
+
+
+MODEL_SECTIONS = {"steps", "graph"}  # read by the model only; editing them never regenerates data
 
 
 class Material(_Frozen):
@@ -147,6 +161,7 @@ class Material(_Frozen):
     geometry: dict[Name, Quantity] = Field(default_factory=dict, description="object shape randomization")
     interaction: Interaction
     steps: Steps
+    graph: Graph
     profiles: dict[Name, Profile]
 
     @model_validator(mode="after")
@@ -157,6 +172,10 @@ class Material(_Frozen):
         if both:
             raise ValueError(f"{both} declared both as property and as effect; a name is one or the other")
         return self
+
+    def simulation_view(self) -> dict:
+        """The declarations that determine simulated data (not how a model reads them)."""
+        return self.model_dump(mode="json", exclude=MODEL_SECTIONS)
 
     def physical_parameters(self, properties: dict[str, float], effects: dict[str, float] | None = None) -> dict[str, float]:
         """Every simulator parameter: effect defaults, overridden by `effects`, plus the properties."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from prefect import task
+from prefect.cache_policies import CacheKeyFnPolicy
 
 from adaptigraph.hashing import file_sha256, value_sha256
 from registry import Material, get_profile
@@ -15,8 +16,12 @@ DATA_CODE = ("sim", "registry", "adaptigraph.episodes", "adaptigraph.pointcloud"
 
 def dataset_name(material: Material, profile: str, seed: int, effects: dict | None) -> str:
     """File name keyed by everything that determines the bytes, the simulator's source included."""
-    key = value_sha256([material.model_dump(mode="json"), profile, seed, effects or {}, code_digest(*DATA_CODE)])
+    key = value_sha256([material.simulation_view(), profile, seed, effects or {}, code_digest(*DATA_CODE)])
     return f"{material.name}-{profile}-seed{seed}-{key[:16]}.h5"
+
+
+def _simulation_key(context, parameters: dict) -> str:
+    return value_sha256(Material.model_validate_json(parameters["material_json"]).simulation_view())
 
 
 def reference_ok(ref: dict) -> bool:
@@ -25,7 +30,9 @@ def reference_ok(ref: dict) -> bool:
     return path.is_file() and path.stat().st_size == ref["size"] and file_sha256(path) == ref["sha256"]
 
 
-@task(name="generate_data", cache_policy=code_policy(*DATA_CODE, ignore=("workers", "progress")),
+@task(name="generate_data",
+      cache_policy=code_policy(*DATA_CODE, ignore=("material_json", "workers", "progress"))
+      + CacheKeyFnPolicy(cache_key_fn=_simulation_key),
       persist_result=True, result_serializer="json")
 def generate_data(material_json: str, profile: str, seed: int, out_dir: str,
                   effects: dict[str, float] | None = None, workers: int = 1, progress: bool = True) -> dict:

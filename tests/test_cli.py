@@ -89,3 +89,22 @@ def test_generate_twice_reports_a_cache_hit(tmp_path):
     code, out, err = run("generate", "--material", "rope", "--profile", "tiny", "--json", home=tmp_path)
     second = one_json(out)
     assert code == 0 and second["cache_hit"] is True and second["sha256"] == first["sha256"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (("train", "--material", "rope", "--variant", "transformer"), "--variant 'transformer'"),
+    (("train", "--material", "clay"), "unknown material 'clay'"),
+    (("train", "--material", "rope", "--epochs", "0"), "--epochs 0"),
+    (("evaluate", "--model", "missing.pt"), "no such file"),
+])
+def test_train_and_evaluate_bad_input_is_one_line(tmp_path, args, message):
+    code, out, err = run(*args, "--json", home=tmp_path)
+    assert code == 2 and message in one_json(out)["error"]
+    assert len([line for line in err.splitlines() if "error:" in line]) == 1
+
+
+def test_evaluate_rejects_a_file_that_is_not_a_model(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00junk")
+    code, out, _ = run("evaluate", "--model", str(bad), "--json", home=tmp_path)
+    assert code == 2 and "not a readable model file" in one_json(out)["error"]

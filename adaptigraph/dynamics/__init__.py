@@ -1,0 +1,1 @@
+"""The material- and property-conditioned graph dynamics model: steps, graphs, network, training, rollout."""

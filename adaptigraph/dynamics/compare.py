@@ -1,0 +1,108 @@
+"""The paper's ablation on held-out objects: ours with true φ, ours without adaptation, GNN baselines."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from adaptigraph.dynamics.evaluate import evaluate_pushes, per_object, summarize, unit_phi
+from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.windows import StepPush
+
+BINS = 4  # property bins over the normalized training range
+
+
+def mean_unit_phi(model: LearnedSimulator, pushes: list[StepPush]) -> dict[str, np.ndarray]:
+    """Per material, the mean normalized φ of the training objects (the 'w/o adaptation' input)."""
+    out = {}
+    for material in {p.material for p in pushes}:
+        seen = {p.episode: unit_phi(model, p) for p in pushes if p.material == material}
+        out[material] = np.mean(list(seen.values()), axis=0)
+    return out
+
+
+def methods_for(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test: list[StepPush],
+                train: list[StepPush]) -> dict[str, tuple[LearnedSimulator, list[np.ndarray]]]:
+    """Each method's model and the normalized φ it is given for each test push."""
+    mean = mean_unit_phi(ours, train)
+    methods = {"ours_true_phi": (ours, [unit_phi(ours, p) for p in test]),
+               "ours_without_adaptation": (ours, [mean[p.material] for p in test])}
+    for name, model in baselines.items():
+        methods[name] = (model, [np.zeros(len(model.config.material(p.material).properties)) for p in test])
+    return methods
+
+
+def paired_gap(rows_a: list[dict], rows_b: list[dict], metric: str = "rollout_chamfer") -> dict:
+    """b − a per object: mean, std over objects, and the fraction of objects where a is better."""
+    a, b = per_object(rows_a, metric), per_object(rows_b, metric)
+    d = np.array([b[k] - a[k] for k in a])
+    return {"mean": float(d.mean()), "std": float(d.std()), "stderr": float(d.std() / np.sqrt(len(d))),
+            "objects": len(d), "fraction_better": float((d > 0).mean())}
+
+
+def property_bins(rows: list[dict], test: list[StepPush], model: LearnedSimulator, metric: str) -> list[dict]:
+    """Mean `metric` per bin of the first property's normalized value."""
+    u = np.array([unit_phi(model, p)[0] for p in test])
+    edges = np.linspace(0.0, 1.0, BINS + 1)
+    out = []
+    for lo, hi in zip(edges, edges[1:]):
+        inside = [r[metric] for r, x in zip(rows, u) if lo <= x < hi or (hi == 1.0 and x == 1.0)]
+        out.append({"low": float(lo), "high": float(hi), "pushes": len(inside),
+                    metric: float(np.mean(inside)) if inside else float("nan")})
+    return out
+
+
+def compare(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test: list[StepPush],
+            train: list[StepPush]) -> dict:
+    """Every method's summary, per-push rows, per-bin errors and the gaps of ours with true φ."""
+    results = {}
+    for name, (model, phis) in methods_for(ours, baselines, test, train).items():
+        rows = evaluate_pushes(model, test, phis)
+        results[name] = {"summary": summarize(rows), "rows": rows,
+                         "bins": property_bins(rows, test, ours, "rollout_chamfer")}
+    best = results["ours_true_phi"]["rows"]
+    gaps = {name: paired_gap(best, r["rows"]) for name, r in results.items() if name != "ours_true_phi"}
+    return {"methods": results, "gaps_vs_ours_true_phi": gaps,
+            "property": f"{test[0].material}.{ours.config.material(test[0].material).properties[0]}"}
+
+
+def table(result: dict) -> str:
+    """A plain-text comparison table (errors in mm and mm²)."""
+    lines = [f"{'method':26s} {'one-step MSE':>13s} {'rollout MSE':>12s} {'Chamfer':>16s} {'EMD':>9s}",
+             f"{'':26s} {'(mm^2)':>13s} {'(mm^2)':>12s} {'(mm, ± obj std)':>16s} {'(mm)':>9s}"]
+    for name, r in result["methods"].items():
+        s = r["summary"]
+        lines.append(f"{name:26s} {s['one_step_mse'] * 1e6:13.4f} {s['rollout_mse'] * 1e6:12.3f} "
+                     f"{s['rollout_chamfer'] * 1e3:8.2f} ± {s['rollout_chamfer_object_std'] * 1e3:5.2f} "
+                     f"{s['rollout_emd'] * 1e3:9.2f}")
+    for name, g in result["gaps_vs_ours_true_phi"].items():
+        lines.append(f"gap {name} − ours_true_phi (Chamfer): {g['mean'] * 1e3:+.2f} ± {g['stderr'] * 1e3:.2f} mm "
+                     f"(std {g['std'] * 1e3:.2f} over {g['objects']} objects; ours better on {g['fraction_better']:.0%})")
+    return "\n".join(lines)
+
+
+def plot(result: dict, path: str) -> None:
+    """Bars of rollout Chamfer per method (object std as error bars) and per property bin."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    names = list(result["methods"])
+    means = [result["methods"][n]["summary"]["rollout_chamfer"] * 1e3 for n in names]
+    stds = [result["methods"][n]["summary"]["rollout_chamfer_object_std"] * 1e3 for n in names]
+    left.bar(range(len(names)), means, yerr=stds, capsize=4, color="tab:blue")
+    left.set_xticks(range(len(names)), [n.replace("_", "\n") for n in names], fontsize=8)
+    left.set_ylabel("rollout Chamfer at push end (mm)")
+    left.set_title("held-out objects")
+    for n in names:
+        bins = result["methods"][n]["bins"]
+        centres = [(b["low"] + b["high"]) / 2 for b in bins]
+        right.plot(centres, [b["rollout_chamfer"] * 1e3 for b in bins], marker="o", label=n)
+    right.set_xlabel(f"normalized {result['property']}")
+    right.set_ylabel("rollout Chamfer (mm)")
+    right.legend(fontsize=8)
+    right.set_title("by property bin")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

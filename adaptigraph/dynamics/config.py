@@ -1,0 +1,121 @@
+"""Typed configurations of the model and its training, each default with its reason."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from registry import Material
+
+
+class ModelInputError(ValueError):
+    """Data or settings the model cannot use (another material, pushes too short, ...); one line."""
+
+
+@dataclass(frozen=True)
+class PropertyScale:
+    """How one property is normalized to [0, 1] (frozen at training time, whatever the registry says later)."""
+
+    low: float
+    high: float
+    log: bool
+
+
+@dataclass(frozen=True)
+class MaterialInfo:
+    """What the model keeps of a material's declaration, so a saved model never depends on the registry."""
+
+    name: str
+    properties: tuple[str, ...]
+    scales: tuple[PropertyScale, ...]
+    object_radius: float
+    object_neighbours: int
+    tool_radius: float
+    tool_neighbours: int
+    tool_travel: float
+
+    @classmethod
+    def from_registry(cls, m: Material) -> MaterialInfo:
+        scales = tuple(PropertyScale(q.range[0], q.range[1], q.sampling == "log_uniform") for q in m.properties.values())
+        return cls(name=m.name, properties=tuple(m.properties), scales=scales,
+                   object_radius=m.graph.object_radius, object_neighbours=m.graph.object_neighbours,
+                   tool_radius=m.graph.tool_radius, tool_neighbours=m.graph.tool_neighbours,
+                   tool_travel=m.steps.tool_travel)
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """Scalar scales from training-data statistics (isotropic, so no direction is preferred)."""
+
+    position: float = 0.02  # m, std of edge relative positions
+    velocity: float = 0.005  # m per step, std of object displacement per step (also the target scale)
+    tool: float = 0.01  # m per step, std of the tool's displacement per step
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    materials: tuple[MaterialInfo, ...]
+    use_material: bool = True  # the material one-hot on every node (the paper's M)
+    use_properties: bool = True  # normalized φ on object nodes (the paper's φ)
+    history: int = 3  # h: positions of the last h steps enter the features (paper: 3)
+    hidden: int = 64  # latent width; 150 in the paper, 64 keeps 500-graph batches fast on 2 cores
+    propagation_steps: int = 3  # L message-passing steps (paper: 3)
+    mlp_layers: int = 2  # hidden layers per MLP (GNS: 2)
+    layer_norm: bool = True  # LayerNorm after encoder and processor MLPs: stabler long rollouts
+    normalization: Normalization = field(default_factory=Normalization)
+
+    @property
+    def property_slots(self) -> tuple[str, ...]:
+        return tuple(f"{m.name}.{p}" for m in self.materials for p in m.properties)
+
+    def material(self, name: str) -> MaterialInfo:
+        for m in self.materials:
+            if m.name == name:
+                return m
+        known = ", ".join(m.name for m in self.materials)
+        raise ModelInputError(f"the model knows no material {name!r} (it was trained on: {known})")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ModelConfig:
+        data = dict(data)
+        materials = []
+        for m in data.pop("materials"):
+            m = dict(m)
+            m["properties"] = tuple(m["properties"])
+            m["scales"] = tuple(PropertyScale(**s) for s in m["scales"])
+            materials.append(MaterialInfo(**m))
+        norm = Normalization(**data.pop("normalization"))
+        return cls(materials=tuple(materials), normalization=norm, **data)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps_ahead: int = 3  # K-step autoregressive loss with backpropagation through time (paper: 3)
+    batch_size: int = 32  # graphs per batch; 128 in the paper on a GPU, 32 keeps a CPU step fast
+    learning_rate: float = 1e-3  # Adam (paper: 1e-3)
+    lr_decay: float = 0.1  # final learning rate as a fraction of the first (exponential decay)
+    epochs: int = 20  # passes over the training windows; the paper's 100k iterations are a GPU budget
+    noise: float = 3e-4  # m, std of Gaussian noise on input positions: robustness to own errors
+    validation_fraction: float = 0.1  # of episodes, split by object, never by frame
+    test_fraction: float = 0.2  # held-out objects (200 of the paper profile's 1000)
+    split_seed: int = 0  # permutation of episodes into train/validation/test
+    seed: int = 0  # initialization and batch order
+    threads: int = 2  # torch intra-op threads: the machine has 2 cores
+
+
+# The ablation's variants differ only in what conditions the model (paper, Sec. IV and appendix A).
+VARIANTS = {
+    "ours": {"use_material": True, "use_properties": True},  # material- and φ-conditioned
+    "separate_gnn": {"use_material": True, "use_properties": False},  # one per material, no φ
+    "unified_gnn": {"use_material": False, "use_properties": False},  # one for all materials, no φ
+}
+
+# Training budget and model size per data profile: experiment files override these.
+PROFILES = {
+    "tiny": (TrainConfig(epochs=1, batch_size=8), {"hidden": 16, "propagation_steps": 1, "mlp_layers": 1}),  # tests
+    "quick": (TrainConfig(epochs=8), {}),  # ~5 min per model on 2 cores
+    "paper": (TrainConfig(epochs=30), {}),  # ~1.5 h per model on 2 cores
+}

@@ -1,0 +1,58 @@
+"""Model files: the state_dict plus the config that rebuilds the module, loaded with weights_only=True."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from adaptigraph.dynamics.config import ModelConfig
+from adaptigraph.dynamics.learned import LearnedSimulator
+
+FORMAT = "adaptigraph-model"
+VERSION = 1
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used; the message is one line naming the file."""
+
+
+def save_model(model: LearnedSimulator, path: str | Path, extra: dict | None = None) -> Path:
+    """Write atomically (temporary file, then rename). `extra` holds JSON-able provenance."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    payload = {"format": FORMAT, "version": VERSION, "config": model.config.to_dict(),
+               "state_dict": model.state_dict(), "extra": extra or {}}
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def load_model(path: str | Path) -> tuple[LearnedSimulator, dict]:
+    """Rebuild a model from its file; returns (model in eval mode, extra)."""
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu")
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: no such model file") from None
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means "not a model file of ours"
+        raise ModelFileError(f"{path}: not a readable model file ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ModelFileError(f"{path}: not an adaptigraph model file (format attribute missing)")
+    if payload.get("version") != VERSION:
+        raise ModelFileError(f"{path}: model file version {payload.get('version')} is not {VERSION}")
+    try:
+        config = ModelConfig.from_dict(payload["config"])
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ModelFileError(f"{path}: its config does not match this version of the code ({exc})") from None
+    model = LearnedSimulator(config)
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[1].strip() if len(str(exc).splitlines()) > 1 else str(exc)
+        raise ModelFileError(f"{path}: weights do not fit the model its config builds ({first})") from None
+    model.eval()
+    return model, payload.get("extra", {})

@@ -1,0 +1,139 @@
+"""The learned simulator: features from particle histories, the network, and autoregressive rollout.
+
+Only differences of positions enter the features (relative positions on edges, velocities on
+nodes), so a prediction shifts exactly with its input: translation equivariance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from adaptigraph.dynamics.config import ModelConfig
+from adaptigraph.dynamics.graph import GraphParams, build_edges, offsets
+from adaptigraph.dynamics.network import GraphNetwork
+from registry.schema import from_unit, to_unit
+
+
+@dataclass
+class State:
+    """A batch of graphs at one model step.
+
+    objects: [h, No, 3] object positions of the last h steps (oldest first), all graphs concatenated, m.
+    tools: [h, Mt, 3] tool positions likewise, m.
+    object_counts, tool_counts: per graph N_g and M_g.
+    materials: per graph the material name.
+    phi: [G, P_slots] normalized properties placed in the model's property slots (zeros elsewhere).
+    """
+
+    objects: torch.Tensor
+    tools: torch.Tensor
+    object_counts: list[int]
+    tool_counts: list[int]
+    materials: list[str]
+    phi: torch.Tensor
+
+    def advanced(self, objects_next: torch.Tensor, tools_next: torch.Tensor) -> State:
+        """The state one step later: histories shifted by one."""
+        return State(torch.cat([self.objects[1:], objects_next[None]]), torch.cat([self.tools[1:], tools_next[None]]),
+                     self.object_counts, self.tool_counts, self.materials, self.phi)
+
+
+def normalize_phi(scales, values) -> np.ndarray:
+    """Registry-unit property values -> [0, 1] over the training range (log scale where declared)."""
+    return np.asarray([to_unit(float(v), s.low, s.high, s.log) for s, v in zip(scales, values)], np.float64)
+
+
+def denormalize_phi(scales, unit_values) -> np.ndarray:
+    return np.asarray([from_unit(float(u), s.low, s.high, s.log) for s, u in zip(scales, unit_values)], np.float64)
+
+
+class LearnedSimulator(nn.Module):
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.slots = {slot: i for i, slot in enumerate(config.property_slots)}
+        self.network = GraphNetwork(self.node_features, self.edge_features, config.hidden,
+                                    config.propagation_steps, config.mlp_layers, config.layer_norm)
+
+    # ---- features ---------------------------------------------------------------------------
+    @property
+    def node_features(self) -> int:
+        c = self.config
+        return (2 + len(c.materials) * c.use_material + len(c.property_slots) * c.use_properties
+                + 3 * (c.history - 1) + 3)
+
+    @property
+    def edge_features(self) -> int:
+        return 3 + 3 * (self.config.history - 1) + 2
+
+    def phi_slots(self, material: str, unit_phi) -> np.ndarray:
+        """[P_slots] with this material's normalized properties in its slots."""
+        info = self.config.material(material)
+        out = np.zeros(len(self.slots))
+        for name, value in zip(info.properties, unit_phi):
+            out[self.slots[f"{material}.{name}"]] = value
+        return out
+
+    def graph_params(self, material: str) -> GraphParams:
+        m = self.config.material(material)
+        return GraphParams(m.object_radius, m.object_neighbours, m.tool_radius, m.tool_neighbours)
+
+    def edges(self, state: State) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Rebuilt from the current positions (a KD-tree; not differentiated through)."""
+        objs = state.objects[-1].detach().cpu().numpy()
+        tools = state.tools[-1].detach().cpu().numpy()
+        ob, tb = offsets(state.object_counts), offsets(state.tool_counts)
+        e = build_edges([objs[ob[g]:ob[g + 1]] for g in range(len(ob) - 1)],
+                        [tools[tb[g]:tb[g + 1]] for g in range(len(tb) - 1)],
+                        [self.graph_params(m) for m in state.materials])
+        return torch.from_numpy(e.receivers), torch.from_numpy(e.senders), torch.from_numpy(e.tool)
+
+    def features(self, state: State, tools_next: torch.Tensor, receivers, senders, tool_edge):
+        c, norm = self.config, self.config.normalization
+        n_obj, n_tool = state.objects.shape[1], state.tools.shape[1]
+        pos = torch.cat([state.objects, state.tools], dim=1)  # [h, V, 3]
+        vel = (pos[1:] - pos[:-1]) / norm.velocity  # [h-1, V, 3]
+        graph_of = torch.cat([torch.repeat_interleave(torch.arange(len(state.materials)), torch.tensor(counts))
+                              for counts in (state.object_counts, state.tool_counts)])
+        is_object = torch.cat([torch.ones(n_obj), torch.zeros(n_tool)])
+        parts = [torch.stack([is_object, 1 - is_object], dim=1)]
+        if c.use_material:
+            names = [m.name for m in c.materials]
+            onehot = torch.eye(len(names))[[names.index(m) for m in state.materials]]
+            parts.append(onehot[graph_of])
+        if c.use_properties:
+            parts.append(state.phi.to(pos.dtype)[graph_of] * is_object[:, None])
+        parts.append(vel.permute(1, 0, 2).reshape(len(is_object), -1))
+        tool_move = torch.cat([torch.zeros(n_obj, 3), (tools_next - state.tools[-1]) / norm.tool])
+        parts.append(tool_move)
+        rel = pos[:, receivers] - pos[:, senders]  # [h, E, 3]
+        edge = [rel[-1] / norm.position, ((rel[1:] - rel[:-1]) / norm.velocity).permute(1, 0, 2).reshape(len(receivers), -1),
+                torch.stack([(~tool_edge).float(), tool_edge.float()], dim=1)]
+        return torch.cat(parts, dim=1).float(), torch.cat(edge, dim=1).float()
+
+    # ---- dynamics ---------------------------------------------------------------------------
+    def step(self, state: State, tools_next: torch.Tensor) -> torch.Tensor:
+        """Predicted object positions one step ahead, [No, 3] m; the tool moves to `tools_next` [Mt, 3]."""
+        receivers, senders, tool_edge = self.edges(state)
+        nodes, edges = self.features(state, tools_next, receivers, senders, tool_edge)
+        out = self.network(nodes, edges, receivers, senders)[: state.objects.shape[1]]
+        return state.objects[-1] + out * self.config.normalization.velocity
+
+    def rollout(self, state: State, tools_future: torch.Tensor) -> torch.Tensor:
+        """Autoregressive prediction along a known tool path.
+
+        Args:
+            tools_future: [S, Mt, 3] tool positions at the next S steps, m.
+        Returns:
+            [S, No, 3] predicted object positions, m.
+        """
+        out = []
+        for tools_next in tools_future:
+            nxt = self.step(state, tools_next)
+            out.append(nxt)
+            state = state.advanced(nxt, tools_next)
+        return torch.stack(out)

@@ -1,0 +1,66 @@
+"""The learnable core: encode - propagate (L message-passing steps) - decode over vertices and edges.
+
+Aggregation is a scatter-add over an edge list (no dense incidence matrices).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def mlp(inputs: int, hidden: int, outputs: int, layers: int, layer_norm: bool) -> nn.Sequential:
+    """`layers` hidden ReLU layers, then a linear output (and LayerNorm when asked)."""
+    sizes = [inputs] + [hidden] * layers
+    modules: list[nn.Module] = []
+    for a, b in zip(sizes, sizes[1:]):
+        modules += [nn.Linear(a, b), nn.ReLU()]
+    modules.append(nn.Linear(sizes[-1], outputs))
+    if layer_norm:
+        modules.append(nn.LayerNorm(outputs))
+    return nn.Sequential(*modules)
+
+
+class Propagation(nn.Module):
+    """One message-passing step with residual updates of edges and vertices.
+
+    e' = e + f_E(e, v_r, v_s);  v' = v + f_V(v, Σ_{edges into v} e')
+    The first linear layer of f_E is split so node terms are computed per node, then gathered.
+    """
+
+    def __init__(self, hidden: int, layers: int, layer_norm: bool):
+        super().__init__()
+        self.edge_in = nn.Linear(hidden, hidden)
+        self.receiver_in = nn.Linear(hidden, hidden, bias=False)
+        self.sender_in = nn.Linear(hidden, hidden, bias=False)
+        self.edge_rest = mlp(hidden, hidden, hidden, layers - 1, layer_norm)
+        self.node = mlp(2 * hidden, hidden, hidden, layers, layer_norm)
+
+    def forward(self, v: torch.Tensor, e: torch.Tensor, receivers: torch.Tensor, senders: torch.Tensor):
+        pre = self.edge_in(e) + self.receiver_in(v)[receivers] + self.sender_in(v)[senders]
+        e = e + self.edge_rest(torch.relu(pre))
+        incoming = torch.zeros_like(v).index_add_(0, receivers, e)
+        v = v + self.node(torch.cat([v, incoming], dim=-1))
+        return v, e
+
+
+class GraphNetwork(nn.Module):
+    """Maps vertex and edge features to one 3-vector per vertex.
+
+    Shapes:
+        nodes [V, node_features], edges [E, edge_features], receivers/senders [E] -> [V, 3]
+    """
+
+    def __init__(self, node_features: int, edge_features: int, hidden: int, steps: int, layers: int,
+                 layer_norm: bool):
+        super().__init__()
+        self.node_encoder = mlp(node_features, hidden, hidden, layers, layer_norm)
+        self.edge_encoder = mlp(edge_features, hidden, hidden, layers, layer_norm)
+        self.steps = nn.ModuleList(Propagation(hidden, layers, layer_norm) for _ in range(steps))
+        self.decoder = mlp(hidden, hidden, 3, layers, layer_norm=False)
+
+    def forward(self, nodes, edges, receivers, senders) -> torch.Tensor:
+        v, e = self.node_encoder(nodes), self.edge_encoder(edges)
+        for step in self.steps:
+            v, e = step(v, e, receivers, senders)
+        return self.decoder(v)

@@ -1,0 +1,58 @@
+"""Model steps cut from recorded frames by tool travel (one step per ~1-2 cm), whatever the frame rate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from adaptigraph.episodes import Episode, Push
+
+
+def step_frames(tool: np.ndarray, travel: float) -> np.ndarray:
+    """Frame indices of the model steps of one push.
+
+    A new step starts whenever the tool's centre has travelled `travel` metres along its path since
+    the last one; the last frame (the settled state) always closes the push.
+
+    Args:
+        tool: [T, M, 3] tool particle positions, m.
+        travel: m of tool travel per step.
+    Returns:
+        [S + 1] increasing frame indices, starting at 0 and ending at T - 1 (S >= 1).
+    """
+    centre = np.asarray(tool, np.float64).mean(axis=1)
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
+    chosen, last = [0], 0.0
+    for i in range(1, len(path)):
+        if path[i] - last >= travel - 1e-9:
+            chosen.append(i)
+            last = path[i]
+    if chosen[-1] != len(path) - 1:
+        chosen.append(len(path) - 1)
+    return np.asarray(chosen, np.int64)
+
+
+@dataclass(frozen=True)
+class PushSteps:
+    """The states of one push at its model steps.
+
+    object: [S + 1, N, 3] m; tool: [S + 1, M, 3] m; correspondence as in the file.
+    """
+
+    object: np.ndarray
+    tool: np.ndarray
+    correspondence: bool
+
+    @property
+    def steps(self) -> int:
+        return len(self.object) - 1
+
+
+def cut_push(push: Push, travel: float) -> PushSteps:
+    idx = step_frames(push.tool, travel)
+    return PushSteps(object=push.object[idx], tool=push.tool[idx], correspondence=push.correspondence)
+
+
+def cut_episode(episode: Episode, travel: float) -> list[PushSteps]:
+    return [cut_push(p, travel) for p in episode.pushes]

@@ -1,0 +1,129 @@
+"""Training: K-step autoregressive loss with backpropagation through time, Adam, resumable checkpoints."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from adaptigraph.dynamics.config import ModelConfig, Normalization, TrainConfig
+from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.windows import StepPush, Windows
+
+STAT_WINDOWS = 512  # windows sampled to estimate the normalization statistics
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+@dataclass
+class TrainResult:
+    model: LearnedSimulator
+    history: list[dict] = field(default_factory=list)  # per epoch: epoch, train_loss, validation_loss, seconds
+    resumed_from: int = 0
+
+
+def normalization_from(pushes: list[StepPush], model: LearnedSimulator, seed: int) -> Normalization:
+    """Isotropic scales: object and tool displacement per step, relative positions along edges."""
+    windows = Windows(pushes, model, ahead=1)
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(len(windows), size=min(STAT_WINDOWS, len(windows)), replace=False)
+    state, tools_next, targets = windows.batch(chosen)
+    receivers, senders, _ = model.edges(state)
+    pos = torch.cat([state.objects[-1], state.tools[-1]])
+    std = lambda x: float(x.pow(2).mean().sqrt()) if x.numel() else 1.0  # noqa: E731 - RMS about zero
+    return Normalization(position=std(pos[receivers] - pos[senders]) or 1.0,
+                         velocity=std(targets[0] - state.objects[-1]) or 1.0,
+                         tool=std(tools_next[0] - state.tools[-1]) or 1.0)
+
+
+def k_step_loss(model: LearnedSimulator, windows: Windows, chosen, noise: float = 0.0,
+                generator: torch.Generator | None = None) -> torch.Tensor:
+    """Mean over the K steps of the MSE of object positions, in units of the displacement scale."""
+    state, futures, targets = windows.batch(chosen, noise, generator)
+    scale = model.config.normalization.velocity
+    loss = 0.0
+    for k in range(windows.ahead):
+        nxt = model.step(state, futures[k])
+        loss = loss + ((nxt - targets[k]) / scale).pow(2).sum(dim=-1).mean()
+        state = state.advanced(nxt, futures[k])
+    return loss / windows.ahead
+
+
+def evaluate_loss(model: LearnedSimulator, windows: Windows, batch_size: int) -> float:
+    with torch.no_grad():
+        losses = [float(k_step_loss(model, windows, range(i, min(i + batch_size, len(windows)))))
+                  * (min(i + batch_size, len(windows)) - i) for i in range(0, len(windows), batch_size)]
+    return sum(losses) / len(windows)
+
+
+def _save(path: Path, payload: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[StepPush],
+          validation_pushes: list[StepPush], checkpoint: str | Path | None = None,
+          on_epoch: Callable[[dict], None] | None = None, progress: bool = True) -> TrainResult:
+    """Train a model; with `checkpoint`, resume from it if present and update it after every epoch.
+
+    Raises:
+        TrainingDiverged: a NaN/inf loss, naming the epoch and batch (the checkpoint keeps the last good epoch).
+    """
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.threads)
+    model = LearnedSimulator(model_config)
+    norm = normalization_from(train_pushes, model, config.seed)
+    model = LearnedSimulator(replace(model_config, normalization=norm))
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    train_w = Windows(train_pushes, model, config.steps_ahead)
+    val_w = Windows(validation_pushes, model, config.steps_ahead) if validation_pushes else None
+    per_epoch = math.ceil(len(train_w) / config.batch_size)
+    gamma = config.lr_decay ** (1.0 / max(1, config.epochs * per_epoch))
+    result, start_epoch = TrainResult(model), 0
+    checkpoint = Path(checkpoint) if checkpoint else None
+    if checkpoint and checkpoint.exists():
+        saved = torch.load(checkpoint, weights_only=True)
+        model.load_state_dict(saved["model"]), optimizer.load_state_dict(saved["optimizer"])
+        start_epoch, result.history, result.resumed_from = saved["epoch"], saved["history"], saved["epoch"]
+    for epoch in range(start_epoch, config.epochs):
+        started = time.perf_counter()
+        order = np.random.default_rng([config.seed, epoch]).permutation(len(train_w))
+        noise_gen = torch.Generator().manual_seed(config.seed * 100003 + epoch)
+        total = 0.0
+        model.train()
+        for b in range(per_epoch):
+            for group in optimizer.param_groups:
+                group["lr"] = config.learning_rate * gamma ** (epoch * per_epoch + b)
+            loss = k_step_loss(model, train_w, order[b * config.batch_size:(b + 1) * config.batch_size],
+                               config.noise, noise_gen)
+            if not torch.isfinite(loss):
+                raise TrainingDiverged(f"loss is {float(loss)} at epoch {epoch + 1}, batch {b + 1}; "
+                                       f"the checkpoint keeps epoch {epoch}")
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += loss.item()
+        model.eval()
+        row = {"epoch": epoch + 1, "train_loss": total / per_epoch,
+               "validation_loss": evaluate_loss(model, val_w, 4 * config.batch_size) if val_w else float("nan"),
+               "seconds": time.perf_counter() - started}
+        result.history.append(row)
+        if progress:
+            print(f"epoch {row['epoch']}/{config.epochs}: train {row['train_loss']:.4f}, "
+                  f"validation {row['validation_loss']:.4f} ({row['seconds']:.1f} s)", file=sys.stderr)
+        if checkpoint:
+            _save(checkpoint, {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                               "epoch": epoch + 1, "history": result.history, "config": model.config.to_dict()})
+        if on_epoch:
+            on_epoch(row)
+    return result

@@ -1,0 +1,103 @@
+"""Training windows: model-step states read by streaming episode files, split by object, batched.
+
+Frames are streamed one episode at a time and cut to model steps; only those compact states are
+kept (about 18 MB for the paper's 1000 rope episodes), never the recorded frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from adaptigraph.dynamics.config import ModelInputError
+from adaptigraph.dynamics.learned import LearnedSimulator, State, normalize_phi
+from adaptigraph.dynamics.steps import PushSteps, cut_episode
+from adaptigraph.episodes import EpisodeReader
+
+
+@dataclass(frozen=True)
+class StepPush:
+    episode: str
+    index: int  # push index within the episode
+    material: str
+    steps: PushSteps
+    properties: dict[str, float] | None
+
+
+def split_episodes(names: list[str], validation: float, test: float, seed: int) -> dict[str, list[str]]:
+    """Split episode names (objects) into train/validation/test by a seeded permutation."""
+    order = [names[i] for i in np.random.default_rng(seed).permutation(len(names))]
+    n_test = int(round(test * len(names)))
+    n_val = int(round(validation * len(names)))
+    if len(names) - n_test - n_val < 1:
+        raise ModelInputError(f"{len(names)} episodes are too few for a {validation:.0%}/{test:.0%} validation/test split")
+    return {"test": sorted(order[:n_test]), "validation": sorted(order[n_test:n_test + n_val]),
+            "train": sorted(order[n_test + n_val:])}
+
+
+def load_steps(path: str, travel: float, names: set[str] | None = None) -> list[StepPush]:
+    """Stream `path` and cut every push (of the named episodes) into model steps."""
+    out = []
+    with EpisodeReader(path) as reader:
+        for episode in reader:
+            if names is not None and episode.name not in names:
+                continue
+            for k, steps in enumerate(cut_episode(episode, travel)):
+                out.append(StepPush(episode.name, k, reader.material, steps, episode.properties))
+    return out
+
+
+def history(seq: np.ndarray, t: int, h: int) -> np.ndarray:
+    """[h, ...] states t-h+1..t, the first state repeated before the push starts (it starts at rest)."""
+    idx = np.clip(np.arange(t - h + 1, t + 1), 0, None)
+    return seq[idx]
+
+
+class Windows:
+    """All (push, start step) windows with `ahead` future steps, and their batching into States."""
+
+    def __init__(self, pushes: list[StepPush], model: LearnedSimulator, ahead: int):
+        self.pushes, self.model, self.ahead = pushes, model, ahead
+        self.index = [(p, t) for p, push in enumerate(pushes) for t in range(push.steps.steps - ahead + 1)]
+        if not self.index:
+            raise ModelInputError(f"no push has {ahead} model steps; pushes are too short for the model")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def phi(self, push: StepPush, override: np.ndarray | None = None) -> np.ndarray:
+        info = self.model.config.material(push.material)
+        if override is not None:
+            unit = override
+        elif push.properties is None or not set(info.properties) <= set(push.properties):
+            raise ModelInputError(f"episode {push.episode!r} has no true properties {list(info.properties)}")
+        else:
+            unit = normalize_phi(info.scales, [push.properties[p] for p in info.properties])
+        return self.model.phi_slots(push.material, unit)
+
+    def batch(self, chosen, noise: float = 0.0, generator: torch.Generator | None = None,
+              phi_override: dict[str, np.ndarray] | None = None):
+        """State at each window's start, the tool's next `ahead` positions and the true objects.
+
+        Returns:
+            state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors).
+        """
+        h = self.model.config.history
+        objs, tools, futures, targets, phis, pushes = [], [], [], [], [], []
+        for w in chosen:
+            p, t = self.index[w]
+            push = self.pushes[p]
+            s = push.steps
+            objs.append(history(s.object, t, h)), tools.append(history(s.tool, t, h))
+            futures.append(s.tool[t + 1:t + 1 + self.ahead]), targets.append(s.object[t + 1:t + 1 + self.ahead])
+            phis.append(self.phi(push, None if phi_override is None else phi_override.get(push.episode)))
+            pushes.append(push)
+        cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=1).astype(np.float64))  # noqa: E731
+        objects = cat(objs)
+        if noise > 0:
+            objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype)
+        state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
+                      [p.material for p in pushes], torch.from_numpy(np.stack(phis)))
+        return state, cat(futures), cat(targets)

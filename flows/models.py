@@ -1,0 +1,71 @@
+"""Flows: train a model variant on a material's data, and evaluate it against the paper's baselines."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from prefect import flow, task
+
+from adaptigraph.dynamics.config import PROFILES, ModelInputError
+from flows.common import cached_call
+from flows.generate import generate
+from tasks.models import evaluate_models, train_model
+from tasks.tracking import model_ok
+
+
+def dataset_ref(data: dict) -> dict:
+    """The part of a data set's reference that identifies it (not whether it was a cache hit)."""
+    return {k: data[k] for k in ("path", "sha256", "size", "episodes", "material", "profile", "seed")}
+
+
+def training_settings(profile: str, epochs: int | None, seed: int) -> tuple[dict, dict]:
+    config, overrides = PROFILES.get(profile, PROFILES["quick"])
+    config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
+    return dataclasses.asdict(config), dict(overrides)
+
+
+@flow(name="train")
+def train(material: str, profile: str = "quick", variant: str = "ours", seed: int = 0, epochs: int | None = None,
+          progress: bool = True) -> dict:
+    """Data (cached) then one trained, registered model; returns {model_uri, run_id, cache_hit, ...}."""
+    start = time.perf_counter()
+    data = generate(material=material, profile=profile, seed=seed, progress=progress)
+    train_config, overrides = training_settings(profile, epochs, seed)
+    dataset = dataset_ref(data)
+    ref, hit = cached_call(train_model, model_ok, datasets=[dataset], variant=variant, profile=profile,
+                           train_config=train_config, overrides=overrides, progress=progress)
+    return {**ref, "cache_hit": hit, "dataset": dataset, "seconds": round(time.perf_counter() - start, 3)}
+
+
+@task(name="describe_model")
+def describe_model(model: str) -> dict:
+    """The provenance stored in a model file: data sets, training settings, variant, run."""
+    from adaptigraph.dynamics.io import load_model
+    from tasks.tracking import resolve_model
+
+    _, extra = load_model(resolve_model(model))
+    return extra
+
+
+@flow(name="evaluate")
+def evaluate(model: str, progress: bool = True) -> dict:
+    """Held-out comparison of a model ('ours') with baselines trained on the same data and budget."""
+    start = time.perf_counter()
+    info = describe_model(model)
+    datasets = [generate(material=d["material"], profile=d["profile"], seed=d["seed"], progress=progress)
+                for d in info["datasets"]]
+    for old, new in zip(info["datasets"], datasets):
+        if new["sha256"] != old["sha256"]:
+            raise ModelInputError(f"data set {old['path']} changed since the model was trained (sha256 differs)")
+    datasets = [dataset_ref(d) for d in datasets]
+    ours = {"model_uri": model, "run_id": info["run_id"]}
+    variants = ["separate_gnn"] + (["unified_gnn"] if len(datasets) > 1 else [])
+    baselines = {}
+    for variant in variants:
+        baselines[variant], _ = cached_call(train_model, model_ok, datasets=datasets, variant=variant,
+                                            profile=info["profile"], train_config=info["train_config"],
+                                            overrides=info["overrides"], progress=progress)
+    result = evaluate_models(ours, baselines, datasets, info["train_config"])
+    return {**result, "seconds": round(time.perf_counter() - start, 3)}
+

@@ -1,0 +1,111 @@
+"""Prefect tasks: train a model variant and evaluate it, each an MLflow run; cached on data + config + code."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from pathlib import Path
+
+import mlflow
+from prefect import task
+
+from adaptigraph.hashing import value_sha256
+from adaptigraph.settings import project_home
+from tasks.caching import code_digest, code_policy
+from tasks.tracking import experiment_id, flat, log_json, register
+
+MODEL_CODE = ("adaptigraph.dynamics", "adaptigraph.episodes", "adaptigraph.metrics", "registry")
+
+
+def model_name(material: str, variant: str) -> str:
+    return f"adaptigraph-{material}-{variant}"
+
+
+def _loss_plot(history: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    epochs = [r["epoch"] for r in history]
+    ax.plot(epochs, [r["train_loss"] for r in history], marker="o", label="train")
+    ax.plot(epochs, [r["validation_loss"] for r in history], marker="o", label="validation")
+    ax.set_xlabel("epoch"), ax.set_ylabel("K-step loss (normalized)"), ax.set_yscale("log"), ax.legend()
+    fig.tight_layout(), fig.savefig(path, dpi=110), plt.close(fig)
+
+
+@task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress",)),
+      persist_result=True, result_serializer="json")
+def train_model(datasets: list[dict], variant: str, profile: str, train_config: dict, overrides: dict,
+                progress: bool = True) -> dict:
+    """Train one variant on the data sets; returns {model_uri, run_id, path, variant, materials}."""
+    from adaptigraph.dynamics.io import save_model
+    from adaptigraph.dynamics.pipeline import fit, train_config_from
+
+    config = train_config_from(train_config)
+    key = value_sha256([datasets, variant, train_config, overrides, code_digest(*MODEL_CODE)])[:16]
+    folder = project_home() / "models"
+    folder.mkdir(parents=True, exist_ok=True)
+    materials = sorted({d["material"] for d in datasets})
+    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"train {'+'.join(materials)} {variant} {profile}") as run:
+        mlflow.set_tags({"stage": "train", "variant": variant, "profile": profile, "materials": ",".join(materials)})
+        mlflow.log_params({**flat("train", train_config), **flat("model", overrides), "variant": variant,
+                           **{f"dataset.{i}.sha256": d["sha256"] for i, d in enumerate(datasets)},
+                           **{f"dataset.{i}.path": d["path"] for i, d in enumerate(datasets)}})
+        log_epoch = lambda row: mlflow.log_metrics(  # noqa: E731
+            {"train_loss": row["train_loss"], "validation_loss": row["validation_loss"],
+             "epoch_seconds": row["seconds"]}, step=row["epoch"])
+        result = fit([d["path"] for d in datasets], variant, config, overrides,
+                     checkpoint=str(folder / f".checkpoint-{key}.pt"), on_epoch=log_epoch, progress=progress)
+        mlflow.log_params(flat("model", result.model.config.to_dict()))
+        extra = {"datasets": datasets, "train_config": train_config, "overrides": overrides, "variant": variant,
+                 "profile": profile, "run_id": run.info.run_id}
+        path = save_model(result.model, folder / f"{'+'.join(materials)}-{variant}-{key}.pt", extra)
+        with tempfile.TemporaryDirectory() as tmp:
+            _loss_plot(result.history, Path(tmp) / "loss.png")
+            mlflow.log_artifact(str(Path(tmp) / "loss.png"))
+            bundle = Path(tmp) / "model"
+            bundle.mkdir()
+            shutil.copyfile(path, bundle / "model.pt")  # the fixed name resolve_model() looks for
+            (bundle / "config.json").write_text(json.dumps(result.model.config.to_dict(), indent=1))
+            mlflow.log_artifacts(str(bundle), artifact_path="model")
+        Path(folder / f".checkpoint-{key}.pt").unlink(missing_ok=True)
+        uri = register(run.info.run_id, "model", model_name("+".join(materials), variant),
+                       tags={"material": ",".join(materials), "profile": profile, "variant": variant})
+    return {"model_uri": uri, "run_id": run.info.run_id, "path": str(path), "variant": variant,
+            "materials": materials}
+
+
+@task(name="evaluate_models", cache_policy=code_policy(*MODEL_CODE), persist_result=True,
+      result_serializer="json")
+def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict], train_config: dict) -> dict:
+    """Compare ours (true φ, mean φ) with the baselines on held-out objects, as a child run of ours' run.
+
+    Returns {run_id, methods: {name: {one_step_mse, rollout_mse, rollout_chamfer, rollout_emd}}, gaps, table}.
+    """
+    from adaptigraph.dynamics import compare as comparison
+    from adaptigraph.dynamics.io import load_model
+    from adaptigraph.dynamics.pipeline import evaluate, train_config_from
+    from tasks.tracking import resolve_model
+
+    load = lambda ref: load_model(resolve_model(ref["model_uri"]))[0]  # noqa: E731
+    result = evaluate(load(ours), {k: load(v) for k, v in baselines.items()}, [d["path"] for d in datasets],
+                      train_config_from(train_config))
+    text = comparison.table(result)
+    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"evaluate {ours['model_uri']}",
+                          tags={"mlflow.parentRunId": ours["run_id"], "stage": "evaluate"}) as run:
+        mlflow.log_params({"model": ours["model_uri"], **{f"baseline.{k}": v["model_uri"] for k, v in baselines.items()}})
+        for name, r in result["methods"].items():
+            mlflow.log_metrics({f"{name}.{k}": v for k, v in r["summary"].items() if isinstance(v, float)})
+        for name, g in result["gaps_vs_ours_true_phi"].items():
+            mlflow.log_metrics({f"gap.{name}.{k}": v for k, v in g.items()})
+        mlflow.log_text(text, "comparison.txt")
+        log_json(result, "comparison.json")
+        with tempfile.TemporaryDirectory() as tmp:
+            comparison.plot(result, str(Path(tmp) / "comparison.png"))
+            mlflow.log_artifact(str(Path(tmp) / "comparison.png"))
+    methods = {name: {k: r["summary"][k] for k in ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")}
+               for name, r in result["methods"].items()}
+    return {"run_id": run.info.run_id, "methods": methods, "gaps": result["gaps_vs_ours_true_phi"], "table": text}

@@ -1,0 +1,101 @@
+"""MLflow plumbing: the project's experiment, flat params, model versions and `models:/` references."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import mlflow
+from mlflow.tracking import MlflowClient
+
+from adaptigraph.settings import project_home
+
+EXPERIMENT = "adaptigraph"
+
+
+def experiment_id(name: str = EXPERIMENT) -> str:
+    """The experiment, created with its artifacts in the project folder (not ./mlruns)."""
+    mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])
+    found = mlflow.get_experiment_by_name(name)
+    if found is not None:
+        return found.experiment_id
+    return mlflow.create_experiment(name, artifact_location=(project_home() / "mlartifacts").as_uri())
+
+
+def flat(prefix: str, value) -> dict[str, str]:
+    """Nested dicts/lists -> {"prefix.key.sub": "value"} for mlflow.log_params."""
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            out.update(flat(f"{prefix}.{k}" if prefix else str(k), v))
+        return out
+    if isinstance(value, (list, tuple)) and value and isinstance(value[0], dict):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(flat(f"{prefix}.{i}", v))
+        return out
+    return {prefix: json.dumps(value) if isinstance(value, (list, tuple)) else str(value)}
+
+
+def log_json(obj, name: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / name
+        path.write_text(json.dumps(obj, indent=1, sort_keys=True, default=float))
+        mlflow.log_artifact(str(path))
+
+
+def register(run_id: str, artifact_path: str, name: str, tags: dict[str, str], alias: str = "newest") -> str:
+    """Register the run's artifact folder as a new version of `name`; returns `models:/NAME/VERSION`."""
+    client = MlflowClient()
+    try:
+        client.get_registered_model(name)
+    except mlflow.exceptions.MlflowException:
+        client.create_registered_model(name, tags={"project": "adaptigraph"})
+    source = f"{client.get_run(run_id).info.artifact_uri}/{artifact_path}"
+    version = client.create_model_version(name, source=source, run_id=run_id, tags=tags)
+    client.set_registered_model_alias(name, alias, version.version)
+    return f"models:/{name}/{version.version}"
+
+
+class ModelReferenceError(ValueError):
+    """A model reference that resolves to nothing; one line."""
+
+
+def resolve_model(ref: str) -> Path:
+    """A local model file for `ref`: a path, `models:/NAME/VERSION`, `models:/NAME@ALIAS` or `runs:/ID/PATH`."""
+    if not ref.startswith(("models:/", "runs:/")):
+        if not Path(ref).is_file():
+            raise ModelReferenceError(f"model {ref!r}: no such file (give a path or a models:/ URI)")
+        return Path(ref)
+    mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])
+    client = MlflowClient()
+    try:
+        if ref.startswith("models:/"):
+            body = ref.removeprefix("models:/")
+            if "@" in body:
+                name, alias = body.split("@", 1)
+                version = client.get_model_version_by_alias(name, alias)
+            else:
+                name, _, number = body.rpartition("/")
+                version = client.get_model_version(name, number)
+            source = version.source
+        else:
+            source = ref
+        folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=source))
+    except Exception as exc:  # noqa: BLE001 - MLflow raises many types for "not there"
+        raise ModelReferenceError(f"model {ref!r}: cannot be resolved ({str(exc).splitlines()[0][:200]})") from None
+    path = folder / "model.pt" if folder.is_dir() else folder
+    if not path.is_file():
+        raise ModelReferenceError(f"model {ref!r}: its artifacts hold no model.pt")
+    return path
+
+
+def model_ok(ref: dict) -> bool:
+    """True when a cached training result's model still resolves (its MLflow records were not deleted)."""
+    try:
+        resolve_model(ref["model_uri"])
+    except ModelReferenceError:
+        return False
+    return True

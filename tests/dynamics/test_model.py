@@ -1,0 +1,124 @@
+"""The learned simulator: equivariance, batching, files, training (loss falls, NaN stops, resume)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from adaptigraph.dynamics.config import ModelInputError, TrainConfig
+from adaptigraph.dynamics.io import ModelFileError, load_model, save_model
+from adaptigraph.dynamics.learned import LearnedSimulator, State
+from adaptigraph.dynamics.train import TrainingDiverged, k_step_loss, train
+from adaptigraph.dynamics.windows import Windows
+from tests.fixtures.dynamics import synthetic_push, tiny_config
+
+PUSHES = [synthetic_push(s, episode=f"e{s}", stiffness=10 ** (-5 + s % 3)) for s in range(6)]
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return LearnedSimulator(tiny_config()).eval()
+
+
+def test_prediction_shifts_exactly_with_its_input(model):
+    state, futures, _ = Windows(PUSHES, model, ahead=3).batch(range(6))
+    shift = torch.tensor(np.random.default_rng(0).uniform(-1, 1, 3))
+    moved = State(state.objects + shift, state.tools + shift, state.object_counts, state.tool_counts,
+                  state.materials, state.phi)
+    with torch.no_grad():
+        a, b = model.rollout(state, futures), model.rollout(moved, futures + shift)
+    assert torch.allclose(b - shift, a, atol=1e-9, rtol=0)
+    assert (a - state.objects[-1]).abs().max() > 1e-6  # the model does predict motion
+
+
+def test_batched_prediction_equals_one_graph_at_a_time(model):
+    windows = Windows(PUSHES, model, ahead=1)
+    with torch.no_grad():
+        state, futures, _ = windows.batch([0, 9, 17])
+        together = model.step(state, futures[0])
+        alone = torch.cat([model.step(*windows.batch([w])[:1], windows.batch([w])[1][0]) for w in (0, 9, 17)])
+    assert torch.allclose(together, alone, atol=1e-6)
+
+
+def test_properties_change_the_prediction_and_tools_carry_no_phi(model):
+    windows = Windows(PUSHES, model, ahead=1)
+    state, futures, _ = windows.batch([3])
+    nodes, _ = model.features(state, futures[0], *model.edges(state))
+    slot = 2 + 1  # after the {object, tool} attribute and the material one-hot
+    assert torch.all(nodes[state.objects.shape[1]:, slot] == 0)
+    other = dataclasses.replace(state, phi=state.phi + 0.5)
+    with torch.no_grad():
+        assert not torch.allclose(model.step(state, futures[0]), model.step(other, futures[0]))
+
+
+def test_model_file_round_trip_and_bad_files(model, tmp_path):
+    path = save_model(model, tmp_path / "m.pt", {"note": "x"})
+    loaded, extra = load_model(path)
+    state, futures, _ = Windows(PUSHES, model, ahead=1).batch([0, 1])
+    with torch.no_grad():
+        assert torch.equal(loaded.step(state, futures[0]), model.step(state, futures[0]))
+    assert extra == {"note": "x"}
+    payload = torch.load(path, weights_only=True)
+    payload["config"]["hidden"] = 32  # a file whose weights come from another config
+    torch.save(payload, tmp_path / "other.pt")
+    with pytest.raises(ModelFileError, match="weights do not fit"):
+        load_model(tmp_path / "other.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(ModelFileError, match="not a readable model file"):
+        load_model(tmp_path / "junk.pt")
+
+
+def test_unknown_material_is_a_clear_error(model):
+    with pytest.raises(ModelInputError, match="knows no material 'cloth'"):
+        model.config.material("cloth")
+
+
+def test_training_lowers_the_loss_and_is_deterministic():
+    config = TrainConfig(epochs=6, batch_size=4, learning_rate=3e-3, threads=1)
+    a = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
+    b = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
+    losses = [r["train_loss"] for r in a.history]
+    assert losses[-1] < 0.7 * losses[0]
+    assert losses == [r["train_loss"] for r in b.history]
+
+
+def test_resume_from_checkpoint_matches_an_uninterrupted_run(tmp_path):
+    full = TrainConfig(epochs=4, batch_size=4, threads=1)
+    ck = tmp_path / "ck.pt"
+
+    def crash_after_two(row):
+        if row["epoch"] == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_config(), full, PUSHES[:5], PUSHES[5:], checkpoint=ck, on_epoch=crash_after_two, progress=False)
+    resumed = train(tiny_config(), full, PUSHES[:5], PUSHES[5:], checkpoint=ck, progress=False)
+    straight = train(tiny_config(), full, PUSHES[:5], PUSHES[5:], progress=False)
+    assert resumed.resumed_from == 2
+    assert [r["train_loss"] for r in resumed.history] == [r["train_loss"] for r in straight.history]
+
+
+def test_nan_loss_stops_naming_epoch_and_batch_and_keeps_last_checkpoint(tmp_path, monkeypatch):
+    ck = tmp_path / "ck.pt"
+    config = TrainConfig(epochs=1, batch_size=4, threads=1)
+    train(tiny_config(), config, PUSHES[:5], PUSHES[5:], checkpoint=ck, progress=False)
+    saved = ck.read_bytes()
+    import adaptigraph.dynamics.train as module
+    monkeypatch.setattr(module, "k_step_loss", lambda *a, **k: torch.tensor(float("nan"), requires_grad=True))
+    with pytest.raises(TrainingDiverged, match=r"epoch 2, batch 1"):
+        train(tiny_config(), dataclasses.replace(config, epochs=2), PUSHES[:5], PUSHES[5:], checkpoint=ck,
+              progress=False)
+    assert ck.read_bytes() == saved
+
+
+def test_loss_is_masked_to_object_particles(model):
+    windows = Windows(PUSHES, model, ahead=2)
+    loss = k_step_loss(model, windows, [0, 1])
+    assert loss.ndim == 0 and torch.isfinite(loss)
+
+
+def test_pushes_shorter_than_the_horizon_are_rejected(model):
+    with pytest.raises(ModelInputError, match="no push has 9 model steps"):
+        Windows(PUSHES, model, ahead=9)

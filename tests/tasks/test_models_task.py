@@ -1,0 +1,53 @@
+"""Training and evaluation flows: MLflow runs, registered versions that rebuild, caching."""
+
+import mlflow
+import pytest
+import torch
+from mlflow.tracking import MlflowClient
+
+from adaptigraph.dynamics.io import load_model
+from flows.models import evaluate, train
+from tasks.tracking import ModelReferenceError, resolve_model
+
+
+@pytest.fixture(scope="module")
+def trained():
+    return train(material="rope", profile="tiny", seed=5, progress=False)
+
+
+def test_training_is_a_registered_mlflow_run(trained):
+    assert trained["model_uri"].startswith("models:/adaptigraph-rope-ours/")
+    client = MlflowClient()
+    run = client.get_run(trained["run_id"])
+    assert run.data.params["variant"] == "ours" and run.data.params["dataset.0.sha256"] == trained["dataset"]["sha256"]
+    assert len(client.get_metric_history(trained["run_id"], "train_loss")) == 1  # tiny profile: one epoch
+    version = client.get_model_version("adaptigraph-rope-ours", trained["model_uri"].rsplit("/", 1)[1])
+    assert version.tags["material"] == "rope" and version.tags["profile"] == "tiny"
+
+
+def test_registered_model_rebuilds_by_version_and_alias(trained):
+    by_version, _ = load_model(resolve_model(trained["model_uri"]))
+    by_alias, extra = load_model(resolve_model("models:/adaptigraph-rope-ours@newest"))
+    local, _ = load_model(trained["path"])
+    for a, b in zip(by_version.state_dict().values(), local.state_dict().values()):
+        assert torch.equal(a, b)
+    assert extra["run_id"] == mlflow.get_run(extra["run_id"]).info.run_id and by_alias.config == by_version.config
+    with pytest.raises(ModelReferenceError, match="cannot be resolved"):
+        resolve_model("models:/adaptigraph-rope-ours/999")
+
+
+def test_second_training_is_a_cache_hit(trained):
+    again = train(material="rope", profile="tiny", seed=5, progress=False)
+    assert again["cache_hit"] is True and again["model_uri"] == trained["model_uri"]
+
+
+def test_evaluation_compares_the_paper_methods_in_a_child_run(trained):
+    result = evaluate(model=trained["model_uri"], progress=False)
+    assert set(result["methods"]) == {"ours_true_phi", "ours_without_adaptation", "separate_gnn"}
+    for metrics in result["methods"].values():
+        assert set(metrics) == {"one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd"}
+        assert all(v >= 0 for v in metrics.values())
+    run = mlflow.get_run(result["run_id"])
+    assert run.data.tags["mlflow.parentRunId"] == trained["run_id"]
+    artifacts = {a.path for a in MlflowClient().list_artifacts(result["run_id"])}
+    assert {"comparison.txt", "comparison.json", "comparison.png"} <= artifacts
