@@ -140,17 +140,23 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 
     result = evaluate(model=args.model, progress=not args.no_progress)
     print(result["table"], file=sys.stderr)
-    return {"methods": result["methods"], "gaps": result["gaps"], "run_id": result["run_id"]}
+    print(f"plot: {result['plot']}", file=sys.stderr)
+    return {"methods": result["methods"], "gaps": result["gaps"], "run_id": result["run_id"], "plot": result["plot"]}
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
-    args.material, args.seed, args.out, args.range, args.effect = "rope", 0, None, None, None
-    args.workers, args.no_progress, args.variant, args.epochs = None, False, "ours", None
-    data = cmd_generate(args)
-    model = cmd_train(args)
-    args.model = model["model_uri"]
-    evaluation = cmd_evaluate(args)
-    return {"generate": data, "train": model, "evaluate": evaluation}
+    from flows.models import demo
+
+    result = demo(material="rope", profile=args.profile, progress=True)
+    data, model, evaluation = result["generate"], result["train"], result["evaluate"]
+    print(f"dataset: {data['path']}", file=sys.stderr)
+    print(f"model: {model['model_uri']} (run {model['run_id']})", file=sys.stderr)
+    print(evaluation["table"], file=sys.stderr)
+    print(f"plot: {evaluation['plot']}", file=sys.stderr)
+    return {"generate": {"dataset": data["path"], "sha256": data["sha256"], "episodes": data["episodes"],
+                         "cache_hit": data["cache_hit"]},
+            "train": {"model_uri": model["model_uri"], "run_id": model["run_id"], "cache_hit": model["cache_hit"]},
+            "evaluate": {k: evaluation[k] for k in ("methods", "gaps", "run_id", "plot")}}
 
 
 # ---- parser -------------------------------------------------------------------------------

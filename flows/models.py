@@ -25,6 +25,21 @@ def training_settings(profile: str, epochs: int | None, seed: int) -> tuple[dict
     return dataclasses.asdict(config), dict(overrides)
 
 
+def train_variants(datasets: list[dict], variants: list[str], profile: str, train_config: dict, overrides: dict,
+                   progress: bool) -> dict[str, tuple[dict, bool]]:
+    """Train several variants side by side (threads; each trains on one core) -> {variant: (ref, cache_hit)}."""
+    args = dict(datasets=datasets, profile=profile, train_config=train_config, overrides=overrides, progress=progress)
+    futures = {v: train_model.submit(variant=v, **args) for v in variants}
+    out = {}
+    for variant, future in futures.items():
+        future.wait()
+        ref, hit = future.result(), future.state.name == "Cached"
+        if hit and not model_ok(ref):  # its MLflow records were deleted since: train again
+            ref, hit = cached_call(train_model.with_options(refresh_cache=True), model_ok, variant=variant, **args)
+        out[variant] = (ref, hit)
+    return out
+
+
 @flow(name="train")
 def train(material: str, profile: str = "quick", variant: str = "ours", seed: int = 0, epochs: int | None = None,
           progress: bool = True) -> dict:
@@ -61,11 +76,21 @@ def evaluate(model: str, progress: bool = True) -> dict:
     datasets = [dataset_ref(d) for d in datasets]
     ours = {"model_uri": model, "run_id": info["run_id"]}
     variants = ["separate_gnn"] + (["unified_gnn"] if len(datasets) > 1 else [])
-    baselines = {}
-    for variant in variants:
-        baselines[variant], _ = cached_call(train_model, model_ok, datasets=datasets, variant=variant,
-                                            profile=info["profile"], train_config=info["train_config"],
-                                            overrides=info["overrides"], progress=progress)
+    trained = train_variants(datasets, variants, info["profile"], info["train_config"], info["overrides"], progress)
+    baselines = {variant: ref for variant, (ref, _) in trained.items()}
     result = evaluate_models(ours, baselines, datasets, info["train_config"])
     return {**result, "seconds": round(time.perf_counter() - start, 3)}
 
+
+
+@flow(name="demo")
+def demo(material: str = "rope", profile: str = "quick", seed: int = 0, progress: bool = True) -> dict:
+    """The main job: data, the model and its baseline trained side by side, the held-out comparison."""
+    start = time.perf_counter()
+    data = generate(material=material, profile=profile, seed=seed, progress=progress)
+    train_config, overrides = training_settings(profile, None, seed)
+    trained = train_variants([dataset_ref(data)], ["ours", "separate_gnn"], profile, train_config, overrides, progress)
+    ours, hit = trained["ours"]
+    evaluation = evaluate(model=ours["model_uri"], progress=progress)
+    return {"generate": data, "train": {**ours, "cache_hit": hit, "dataset": dataset_ref(data)},
+            "evaluate": evaluation, "seconds": round(time.perf_counter() - start, 3)}

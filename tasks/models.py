@@ -103,9 +103,12 @@ def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict]
             mlflow.log_metrics({f"gap.{name}.{k}": v for k, v in g.items()})
         mlflow.log_text(text, "comparison.txt")
         log_json(result, "comparison.json")
-        with tempfile.TemporaryDirectory() as tmp:
-            comparison.plot(result, str(Path(tmp) / "comparison.png"))
-            mlflow.log_artifact(str(Path(tmp) / "comparison.png"))
+        results = project_home() / "results"
+        results.mkdir(parents=True, exist_ok=True)
+        plot_path = results / f"comparison-{run.info.run_id[:12]}.png"
+        comparison.plot(result, str(plot_path))
+        mlflow.log_artifact(str(plot_path))
     methods = {name: {k: r["summary"][k] for k in ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")}
                for name, r in result["methods"].items()}
-    return {"run_id": run.info.run_id, "methods": methods, "gaps": result["gaps_vs_ours_true_phi"], "table": text}
+    return {"run_id": run.info.run_id, "methods": methods, "gaps": result["gaps_vs_ours_true_phi"], "table": text,
+            "plot": str(plot_path)}

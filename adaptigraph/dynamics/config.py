@@ -62,6 +62,7 @@ class ModelConfig:
     propagation_steps: int = 3  # L message-passing steps (paper: 3)
     mlp_layers: int = 2  # hidden layers per MLP (GNS: 2)
     layer_norm: bool = True  # LayerNorm after encoder and processor MLPs: stabler long rollouts
+    tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)
 
     @property
@@ -116,6 +117,6 @@ VARIANTS = {
 # Training budget and model size per data profile: experiment files override these.
 PROFILES = {
     "tiny": (TrainConfig(epochs=1, batch_size=8), {"hidden": 16, "propagation_steps": 1, "mlp_layers": 1}),  # tests
-    "quick": (TrainConfig(epochs=8), {}),  # ~5 min per model on 2 cores
-    "paper": (TrainConfig(epochs=30), {}),  # ~1.5 h per model on 2 cores
+    "quick": (TrainConfig(epochs=16, threads=1), {}),  # ~13 min; two variants train side by side, a core each
+    "paper": (TrainConfig(epochs=30, threads=1), {}),  # ~2 h per model, two side by side
 }

@@ -68,7 +68,7 @@ class LearnedSimulator(nn.Module):
 
     @property
     def edge_features(self) -> int:
-        return 3 + 3 * (self.config.history - 1) + 2
+        return 3 + 3 * (self.config.history - 1) + 2 + 3 * self.config.tool_lookahead
 
     def phi_slots(self, material: str, unit_phi) -> np.ndarray:
         """[P_slots] with this material's normalized properties in its slots."""
@@ -113,6 +113,9 @@ class LearnedSimulator(nn.Module):
         rel = pos[:, receivers] - pos[:, senders]  # [h, E, 3]
         edge = [rel[-1] / norm.position, ((rel[1:] - rel[:-1]) / norm.velocity).permute(1, 0, 2).reshape(len(receivers), -1),
                 torch.stack([(~tool_edge).float(), tool_edge.float()], dim=1)]
+        if c.tool_lookahead:
+            ahead = torch.cat([state.objects[-1], tools_next])  # tools at their next position
+            edge.append((ahead[receivers] - ahead[senders]) / norm.position * tool_edge[:, None])
         return torch.cat(parts, dim=1).float(), torch.cat(edge, dim=1).float()
 
     # ---- dynamics ---------------------------------------------------------------------------

@@ -21,6 +21,21 @@ def mlp(inputs: int, hidden: int, outputs: int, layers: int, layer_norm: bool) -
     return nn.Sequential(*modules)
 
 
+def initialize(module: nn.Module, seed: int) -> None:
+    """Re-draw every Linear layer as PyTorch's default does, U(±1/√fan_in), from a private generator.
+
+    Independent of the global RNG, so models built concurrently in threads are still reproducible.
+    """
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for layer in module.modules():
+            if isinstance(layer, nn.Linear):
+                bound = 1.0 / layer.in_features ** 0.5
+                layer.weight.uniform_(-bound, bound, generator=generator)
+                if layer.bias is not None:
+                    layer.bias.uniform_(-bound, bound, generator=generator)
+
+
 class Propagation(nn.Module):
     """One message-passing step with residual updates of edges and vertices.
 

@@ -15,6 +15,7 @@ import torch
 
 from adaptigraph.dynamics.config import ModelConfig, Normalization, TrainConfig
 from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.network import initialize
 from adaptigraph.dynamics.windows import StepPush, Windows
 
 STAT_WINDOWS = 512  # windows sampled to estimate the normalization statistics
@@ -73,17 +74,17 @@ def _save(path: Path, payload: dict) -> None:
 
 def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[StepPush],
           validation_pushes: list[StepPush], checkpoint: str | Path | None = None,
-          on_epoch: Callable[[dict], None] | None = None, progress: bool = True) -> TrainResult:
+          on_epoch: Callable[[dict], None] | None = None, progress: bool = True, label: str = "") -> TrainResult:
     """Train a model; with `checkpoint`, resume from it if present and update it after every epoch.
 
     Raises:
         TrainingDiverged: a NaN/inf loss, naming the epoch and batch (the checkpoint keeps the last good epoch).
     """
-    torch.manual_seed(config.seed)
     torch.set_num_threads(config.threads)
     model = LearnedSimulator(model_config)
     norm = normalization_from(train_pushes, model, config.seed)
     model = LearnedSimulator(replace(model_config, normalization=norm))
+    initialize(model, config.seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     train_w = Windows(train_pushes, model, config.steps_ahead)
     val_w = Windows(validation_pushes, model, config.steps_ahead) if validation_pushes else None
@@ -119,7 +120,7 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
                "seconds": time.perf_counter() - started}
         result.history.append(row)
         if progress:
-            print(f"epoch {row['epoch']}/{config.epochs}: train {row['train_loss']:.4f}, "
+            print(f"{label}{' ' if label else ''}epoch {row['epoch']}/{config.epochs}: train {row['train_loss']:.4f}, "
                   f"validation {row['validation_loss']:.4f} ({row['seconds']:.1f} s)", file=sys.stderr)
         if checkpoint:
             _save(checkpoint, {"model": model.state_dict(), "optimizer": optimizer.state_dict(),

@@ -122,3 +122,15 @@ def test_loss_is_masked_to_object_particles(model):
 def test_pushes_shorter_than_the_horizon_are_rejected(model):
     with pytest.raises(ModelInputError, match="no push has 9 model steps"):
         Windows(PUSHES, model, ahead=9)
+
+
+def test_a_data_set_of_another_material_is_rejected(model, tmp_path):
+    from adaptigraph.dynamics.pipeline import check_dataset
+    from adaptigraph.episodes import Episode, Push, write_episodes
+
+    push = Push(object=np.zeros((2, 3, 3), np.float32), tool=np.zeros((2, 1, 3), np.float32),
+                time=np.arange(2, dtype=np.float32), action=np.zeros(4, np.float32), correspondence=False)
+    path = write_episodes(tmp_path / "cloth.h5", "cloth", "measured/rig",
+                          [Episode(name="c", tool="gripper", tool_radius=0.0, pushes=(push,))])
+    with pytest.raises(ModelInputError, match="knows no material 'cloth'"):
+        check_dataset(model, str(path))

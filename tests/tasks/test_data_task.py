@@ -74,3 +74,14 @@ def test_code_digest_covers_every_source_file_of_a_package(tmp_path, monkeypatch
     assert tasks.caching.code_digest("fakesim") != before
     sys.modules.pop("fakesim", None)
     tasks.caching.code_digest.cache_clear()
+
+
+def test_model_only_registry_sections_do_not_change_the_data_key():
+    from registry import get_material
+
+    rope = get_material("rope")
+    regraphed = rope.model_validate({**rope.model_dump(), "graph": {**rope.graph.model_dump(), "object_radius": 0.09},
+                                     "steps": {"tool_travel": 0.02}})
+    resampled = rope.with_ranges({"stiffness": (1e-4, 1e-3)})
+    assert tasks.data.dataset_name(regraphed, "tiny", 0, None) == tasks.data.dataset_name(rope, "tiny", 0, None)
+    assert tasks.data.dataset_name(resampled, "tiny", 0, None) != tasks.data.dataset_name(rope, "tiny", 0, None)

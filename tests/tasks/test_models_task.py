@@ -50,4 +50,7 @@ def test_evaluation_compares_the_paper_methods_in_a_child_run(trained):
     run = mlflow.get_run(result["run_id"])
     assert run.data.tags["mlflow.parentRunId"] == trained["run_id"]
     artifacts = {a.path for a in MlflowClient().list_artifacts(result["run_id"])}
-    assert {"comparison.txt", "comparison.json", "comparison.png"} <= artifacts
+    assert {"comparison.txt", "comparison.json"} <= artifacts
+    assert any(a.startswith("comparison-") and a.endswith(".png") for a in artifacts)
+    with open(result["plot"], "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
