@@ -17,3 +17,30 @@ deployments:
       seed: 0
     work_pool:
       name: adaptigraph
+  - name: train
+    description: Data (cached), then one trained model variant registered in MLflow.
+    entrypoint: flows/models.py:train
+    parameters:
+      material: rope
+      profile: quick
+      variant: ours
+    work_pool:
+      name: adaptigraph
+  - name: evaluate
+    description: Held-out comparison of a model with the paper's baselines (pass model=models:/NAME/VERSION).
+    entrypoint: flows/models.py:evaluate
+    work_pool:
+      name: adaptigraph
+  - name: estimate
+    description: Few-shot property estimation of every object in a measurement file.
+    entrypoint: flows/estimation.py:estimate
+    work_pool:
+      name: adaptigraph
+  - name: demo
+    description: The main job - quick rope data, the model and its baseline, the comparison.
+    entrypoint: flows/models.py:demo
+    parameters:
+      material: rope
+      profile: quick
+    work_pool:
+      name: adaptigraph

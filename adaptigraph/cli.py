@@ -12,6 +12,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -144,6 +145,35 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
     return {"methods": result["methods"], "gaps": result["gaps"], "run_id": result["run_id"], "plot": result["plot"]}
 
 
+def cmd_estimate(args: argparse.Namespace) -> dict:
+    from adaptigraph.dynamics.io import load_model
+    from adaptigraph.episodes import validate_file
+    from tasks.tracking import resolve_model
+
+    if args.pushes is not None and args.pushes < 1:
+        raise UsageError(f"--pushes {args.pushes}: must be at least 1")
+    if args.trials is not None and args.trials < 2:
+        raise UsageError(f"--trials {args.trials}: must be at least 2")
+    model, _ = load_model(resolve_model(args.model))  # fail fast, before Prefect starts
+    model.config.material(validate_file(args.measurements)["material"])
+    from flows.estimation import estimate
+
+    result = estimate(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
+                      seed=args.seed)
+    keys = ("phi", "phi_normalized", "std", "error_before", "error_after", "outside_training_range",
+            "at_domain_edge", "truth")
+    estimates = {name: {k: e[k] for k in keys} for name, e in result["estimates"].items()}
+    for name, e in estimates.items():
+        flag = "  OUTSIDE what the model was trained on" if e["outside_training_range"] else ""
+        edge = " (at the edge of the searched domain)" if e["at_domain_edge"] else ""
+        truth = f"  true {e['truth']}" if e["truth"] else ""
+        print(f"{name}: {e['phi']} ± {e['std']} (normalized){truth}; error {e['error_before'] * 1e3:.1f} -> "
+              f"{e['error_after'] * 1e3:.1f} mm{flag}{edge}", file=sys.stderr)
+    print(f"results: {result['results']} (MLflow run {result['run_id']})", file=sys.stderr)
+    return {"estimates": estimates, "run_id": result["run_id"], "results": result["results"],
+            "model_uri": result["model_uri"]}
+
+
 def cmd_demo(args: argparse.Namespace) -> dict:
     from flows.models import demo
 
@@ -153,10 +183,18 @@ def cmd_demo(args: argparse.Namespace) -> dict:
     print(f"model: {model['model_uri']} (run {model['run_id']})", file=sys.stderr)
     print(evaluation["table"], file=sys.stderr)
     print(f"plot: {evaluation['plot']}", file=sys.stderr)
+    estimates = result["estimate"]["estimates"]
+    print(f"stiffness of {len(estimates)} held-out ropes, estimated from 3 pushes (true, estimated, N*m^2):",
+          file=sys.stderr)
+    for name, e in estimates.items():
+        for prop, value in e["phi"].items():
+            print(f"  {name} {prop}: true {e['truth'][prop]:.3g}, estimated {value:.3g}; rollout Chamfer on the "
+                  f"other pushes {e['error_before'] * 1e3:.1f} -> {e['error_after'] * 1e3:.1f} mm", file=sys.stderr)
     return {"generate": {"dataset": data["path"], "sha256": data["sha256"], "episodes": data["episodes"],
                          "cache_hit": data["cache_hit"]},
             "train": {"model_uri": model["model_uri"], "run_id": model["run_id"], "cache_hit": model["cache_hit"]},
-            "evaluate": {k: evaluation[k] for k in ("methods", "gaps", "run_id", "plot")}}
+            "evaluate": {k: evaluation[k] for k in ("methods", "gaps", "run_id", "plot")},
+            "estimate": {"estimates": estimates, "run_id": result["estimate"]["run_id"]}}
 
 
 # ---- parser -------------------------------------------------------------------------------
@@ -193,6 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("evaluate", cmd_evaluate, "compare a model with the baselines on held-out objects")
     p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
     p.add_argument("--no-progress", action="store_true")
+    p = add("estimate", cmd_estimate, "estimate each object's physical properties from its recorded pushes")
+    p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
+    p.add_argument("--measurements", required=True, help="an episode file (properties may be absent)")
+    p.add_argument("--pushes", type=int, help="estimate from the first K pushes of each episode (default: all)")
+    p.add_argument("--trials", type=int, help="objective evaluations per object (default 50)")
+    p.add_argument("--seed", type=int, default=0)
     p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
     p.add_argument("--profile", default="quick")
     return parser
@@ -212,7 +256,17 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     return tuple(known)
 
 
+GRACE = 15.0  # s after Ctrl-C or kill before worker threads (a training, say) are cut off
+
+
 def _terminate(signum, frame):
+    """Unwind like Ctrl-C (temporary files are removed); then end the process even if threads still run.
+
+    Nothing is lost by the hard exit: every file is written atomically and training checkpoints each epoch.
+    """
+    timer = threading.Timer(GRACE, os._exit, args=(128 + signum,))
+    timer.daemon = True
+    timer.start()
     raise KeyboardInterrupt
 
 
@@ -221,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_environment()
     signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
+    signal.signal(signal.SIGINT, _terminate)
     # In --json mode everything but the result (Prefect and taichi logs, subprocess output) goes to stderr.
     result_fd = os.dup(1) if args.json else None
     if args.json:

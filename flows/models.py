@@ -9,9 +9,15 @@ from prefect import flow, task
 
 from adaptigraph.dynamics.config import PROFILES, ModelInputError
 from flows.common import cached_call
+from flows.estimation import estimate
 from flows.generate import generate
+from tasks.estimation import held_out_objects
 from tasks.models import evaluate_models, train_model
 from tasks.tracking import model_ok
+
+
+HELD_OUT_OBJECTS = 12  # test-split objects the demo estimates (a few seconds each)
+ESTIMATION_PUSHES = 3  # estimate from the first three pushes, check on the last two
 
 
 def dataset_ref(data: dict) -> dict:
@@ -92,5 +98,7 @@ def demo(material: str = "rope", profile: str = "quick", seed: int = 0, progress
     trained = train_variants([dataset_ref(data)], ["ours", "separate_gnn"], profile, train_config, overrides, progress)
     ours, hit = trained["ours"]
     evaluation = evaluate(model=ours["model_uri"], progress=progress)
+    objects = held_out_objects(dataset_ref(data), train_config, HELD_OUT_OBJECTS)
+    estimates = estimate(model=ours["model_uri"], measurements=objects["path"], pushes=ESTIMATION_PUSHES)
     return {"generate": data, "train": {**ours, "cache_hit": hit, "dataset": dataset_ref(data)},
-            "evaluate": evaluation, "seconds": round(time.perf_counter() - start, 3)}
+            "evaluate": evaluation, "estimate": estimates, "seconds": round(time.perf_counter() - start, 3)}

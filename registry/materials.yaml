@@ -60,6 +60,8 @@ materials:
       object_neighbours: 10
       tool_radius: 0.04        # stick radius + rope radius + up to one step of travel
       tool_neighbours: 10
+    estimation:
+      cost: chamfer            # point sets without correspondence: Chamfer between outcomes
     profiles:
       tiny: {description: "tests: seconds", episodes: 4, pushes: 2}
       quick: {description: "demo: minutes", episodes: 200, pushes: 5}

@@ -141,13 +141,18 @@ class Graph(_Frozen):
     tool_neighbours: int = Field(ge=1, description="at most this many object receivers per tool node")
 
 
+class Estimation(_Frozen):
+    cost: Literal["chamfer", "corner_mse"] = Field(
+        "chamfer", description="distance of predicted to observed outcomes (corner_mse for boxes' corners)")
+
+
 class Profile(_Frozen):
     description: str = ""
     episodes: int = Field(ge=1)
     pushes: int = Field(ge=1, description="interactions per episode")
 
 
-MODEL_SECTIONS = {"steps", "graph"}  # read by the model only; editing them never regenerates data
+MODEL_SECTIONS = {"steps", "graph", "estimation"}  # read by the model only; editing them never regenerates data
 
 
 class Material(_Frozen):
@@ -162,6 +167,7 @@ class Material(_Frozen):
     interaction: Interaction
     steps: Steps
     graph: Graph
+    estimation: Estimation = Field(default_factory=Estimation)
     profiles: dict[Name, Profile]
 
     @model_validator(mode="after")

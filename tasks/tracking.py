@@ -99,3 +99,15 @@ def model_ok(ref: dict) -> bool:
     except ModelReferenceError:
         return False
     return True
+
+
+def pinned_model(ref: str) -> str:
+    """`models:/NAME@ALIAS` -> `models:/NAME/VERSION` (what the alias points at now); others unchanged."""
+    if not ref.startswith("models:/") or "@" not in ref:
+        return ref
+    name, alias = ref.removeprefix("models:/").split("@", 1)
+    try:
+        version = MlflowClient().get_model_version_by_alias(name, alias).version
+    except Exception as exc:  # noqa: BLE001
+        raise ModelReferenceError(f"model {ref!r}: cannot be resolved ({str(exc).splitlines()[0][:200]})") from None
+    return f"models:/{name}/{version}"

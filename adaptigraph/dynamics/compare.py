@@ -11,21 +11,11 @@ from adaptigraph.dynamics.windows import StepPush
 BINS = 4  # property bins over the normalized training range
 
 
-def mean_unit_phi(model: LearnedSimulator, pushes: list[StepPush]) -> dict[str, np.ndarray]:
-    """Per material, the mean normalized φ of the training objects (the 'w/o adaptation' input)."""
-    out = {}
-    for material in {p.material for p in pushes}:
-        seen = {p.episode: unit_phi(model, p) for p in pushes if p.material == material}
-        out[material] = np.mean(list(seen.values()), axis=0)
-    return out
-
-
-def methods_for(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test: list[StepPush],
-                train: list[StepPush]) -> dict[str, tuple[LearnedSimulator, list[np.ndarray]]]:
+def methods_for(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator],
+                test: list[StepPush]) -> dict[str, tuple[LearnedSimulator, list[np.ndarray]]]:
     """Each method's model and the normalized φ it is given for each test push."""
-    mean = mean_unit_phi(ours, train)
     methods = {"ours_true_phi": (ours, [unit_phi(ours, p) for p in test]),
-               "ours_without_adaptation": (ours, [mean[p.material] for p in test])}
+               "ours_without_adaptation": (ours, [np.asarray(ours.config.material(p.material).mean_phi()) for p in test])}
     for name, model in baselines.items():
         methods[name] = (model, [np.zeros(len(model.config.material(p.material).properties)) for p in test])
     return methods
@@ -51,11 +41,10 @@ def property_bins(rows: list[dict], test: list[StepPush], model: LearnedSimulato
     return out
 
 
-def compare(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test: list[StepPush],
-            train: list[StepPush]) -> dict:
+def compare(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test: list[StepPush]) -> dict:
     """Every method's summary, per-push rows, per-bin errors and the gaps of ours with true φ."""
     results = {}
-    for name, (model, phis) in methods_for(ours, baselines, test, train).items():
+    for name, (model, phis) in methods_for(ours, baselines, test).items():
         rows = evaluate_pushes(model, test, phis)
         results[name] = {"summary": summarize(rows), "rows": rows,
                          "bins": property_bins(rows, test, ours, "rollout_chamfer")}

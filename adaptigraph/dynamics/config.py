@@ -33,6 +33,10 @@ class MaterialInfo:
     tool_radius: float
     tool_neighbours: int
     tool_travel: float
+    phi_mean: tuple[float, ...] = ()  # normalized mean φ of the training objects: the "w/o adaptation" input
+
+    def mean_phi(self) -> tuple[float, ...]:
+        return self.phi_mean or (0.5,) * len(self.properties)
 
     @classmethod
     def from_registry(cls, m: Material) -> MaterialInfo:
@@ -87,6 +91,7 @@ class ModelConfig:
             m = dict(m)
             m["properties"] = tuple(m["properties"])
             m["scales"] = tuple(PropertyScale(**s) for s in m["scales"])
+            m["phi_mean"] = tuple(m.get("phi_mean", ()))
             materials.append(MaterialInfo(**m))
         norm = Normalization(**data.pop("normalization"))
         return cls(materials=tuple(materials), normalization=norm, **data)

@@ -7,8 +7,8 @@ from collections import defaultdict
 import numpy as np
 import torch
 
-from adaptigraph.dynamics.learned import LearnedSimulator, State, normalize_phi
-from adaptigraph.dynamics.windows import StepPush, Windows, history
+from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
+from adaptigraph.dynamics.windows import StepPush, Windows, start_state
 from adaptigraph.metrics import chamfer, emd, mse
 
 BATCH = 256  # graphs per forward pass in evaluation
@@ -29,18 +29,13 @@ def rollout_pushes(model: LearnedSimulator, pushes: list[StepPush], phis: list[n
     by_length = defaultdict(list)
     for i, p in enumerate(pushes):
         by_length[p.steps.steps].append(i)
-    h = model.config.history
     with torch.no_grad():
         for length, members in sorted(by_length.items()):
             for start in range(0, len(members), BATCH):
                 group = members[start:start + BATCH]
-                ps = [pushes[i] for i in group]
-                cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=-2).astype(np.float64))  # noqa: E731
-                state = State(cat([history(p.steps.object, 0, h) for p in ps]), cat([history(p.steps.tool, 0, h) for p in ps]),
-                              [p.steps.object.shape[1] for p in ps], [p.steps.tool.shape[1] for p in ps],
-                              [p.material for p in ps],
-                              torch.from_numpy(np.stack([model.phi_slots(p.material, phis[i]) for p, i in zip(ps, group)])))
-                pred = model.rollout(state, cat([p.steps.tool[1:] for p in ps])).numpy()
+                state, tools = start_state(model, [pushes[i].steps for i in group], [pushes[i].material for i in group],
+                                           [phis[i] for i in group])
+                pred = model.rollout(state, tools).numpy()
                 bounds = np.cumsum([0] + state.object_counts)
                 for k, i in enumerate(group):
                     out[i] = np.concatenate([pushes[i].steps.object[:1], pred[:, bounds[k]:bounds[k + 1]]])

@@ -63,10 +63,9 @@ def evaluate(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], pat
         check_dataset(ours, path)
     travel = {m.name: m.tool_travel for m in ours.config.materials}
     test = load_split(paths, config, "test", travel)
-    train_pushes = load_split(paths, config, "train", travel)
     if not test:
         raise ModelInputError("the test split is empty: the data set has too few episodes")
-    return compare(ours, baselines, test, train_pushes)
+    return compare(ours, baselines, test)
 
 
 def train_config_from(data: dict) -> TrainConfig:

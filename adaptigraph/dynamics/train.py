@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from adaptigraph.dynamics.config import ModelConfig, Normalization, TrainConfig
-from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
 from adaptigraph.dynamics.network import initialize
 from adaptigraph.dynamics.windows import StepPush, Windows
 
@@ -30,6 +30,18 @@ class TrainResult:
     model: LearnedSimulator
     history: list[dict] = field(default_factory=list)  # per epoch: epoch, train_loss, validation_loss, seconds
     resumed_from: int = 0
+
+
+def with_phi_means(config: ModelConfig, pushes: list[StepPush]) -> ModelConfig:
+    """Record each material's mean normalized φ over the training objects (known properties only)."""
+    materials = []
+    for info in config.materials:
+        seen = {p.episode: normalize_phi(info.scales, [p.properties[k] for k in info.properties])
+                for p in pushes if p.material == info.name and p.properties
+                and set(info.properties) <= set(p.properties)}
+        mean = tuple(float(v) for v in np.mean(list(seen.values()), axis=0)) if seen else ()
+        materials.append(replace(info, phi_mean=mean))
+    return replace(config, materials=tuple(materials))
 
 
 def normalization_from(pushes: list[StepPush], model: LearnedSimulator, seed: int) -> Normalization:
@@ -81,6 +93,7 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
         TrainingDiverged: a NaN/inf loss, naming the epoch and batch (the checkpoint keeps the last good epoch).
     """
     torch.set_num_threads(config.threads)
+    model_config = with_phi_means(model_config, train_pushes)
     model = LearnedSimulator(model_config)
     norm = normalization_from(train_pushes, model, config.seed)
     model = LearnedSimulator(replace(model_config, normalization=norm))

@@ -101,3 +101,19 @@ class Windows:
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
                       [p.material for p in pushes], torch.from_numpy(np.stack(phis)))
         return state, cat(futures), cat(targets)
+
+
+def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: list[str],
+                unit_phis: list[np.ndarray]) -> tuple[State, torch.Tensor]:
+    """The batch of pushes at their first step, and the tool path ahead [S, Mt, 3] (equal S for all).
+
+    Args:
+        unit_phis: per push the normalized properties of its material.
+    """
+    h = model.config.history
+    cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=-2).astype(np.float64))  # noqa: E731
+    phi = np.stack([model.phi_slots(m, u) for m, u in zip(materials, unit_phis)])
+    state = State(cat([history(p.object, 0, h) for p in pushes]), cat([history(p.tool, 0, h) for p in pushes]),
+                  [p.object.shape[1] for p in pushes], [p.tool.shape[1] for p in pushes], list(materials),
+                  torch.from_numpy(phi))
+    return state, cat([p.tool[1:] for p in pushes])

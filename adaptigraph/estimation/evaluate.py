@@ -1,0 +1,42 @@
+"""How well estimation works on held-out simulated objects: φ error, rank correlation, error reduction."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.episodes import EpisodeReader
+from adaptigraph.estimation.adapt import Adaptation, adapt
+from adaptigraph.estimation.search import SearchConfig
+
+
+def adapt_file(model: LearnedSimulator, path: str, names: set[str] | None, pushes: int | None,
+               config: SearchConfig, cost: str = "chamfer") -> list[Adaptation]:
+    """Adapt to each (named) episode of a file, streaming it."""
+    out = []
+    with EpisodeReader(path) as reader:
+        for episode in reader:
+            if names is None or episode.name in names:
+                out.append(adapt(model, episode, reader.material, pushes, config, cost))
+    return out
+
+
+def score(adaptations: list[Adaptation]) -> dict:
+    """Absolute error of normalized φ, Spearman of estimated vs true φ, relative error reduction.
+
+    Only episodes with known true properties count.
+    """
+    known = [a for a in adaptations if a.truth_normalized is not None]
+    if not known:
+        raise ValueError("no episode has true properties to score against")
+    est = np.array([a.estimate.phi for a in known])
+    true = np.array([a.truth_normalized for a in known])
+    before = np.array([a.error_before for a in known])
+    after = np.array([a.error_after for a in known])
+    rho = [float(spearmanr(est[:, d], true[:, d]).statistic) if len(known) > 2 else float("nan")
+           for d in range(est.shape[1])]
+    return {"objects": len(known), "abs_error_normalized": np.abs(est - true).mean(axis=0).tolist(),
+            "spearman": rho, "error_before": float(before.mean()), "error_after": float(after.mean()),
+            "error_reduction": float(1.0 - after.mean() / before.mean()),
+            "checked_on": sorted({a.checked_on for a in known})}

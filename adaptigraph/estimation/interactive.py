@@ -1,0 +1,61 @@
+"""Interactive estimation in simulation: the simulator plays the world, the model chooses each push.
+
+Compares curiosity-driven pushes with random ones by the estimation error after each interaction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
+from adaptigraph.episodes import Episode
+from adaptigraph.estimation.adapt import adapt
+from adaptigraph.estimation.curiosity import CuriosityConfig, choose_push
+from adaptigraph.estimation.search import SearchConfig
+from adaptigraph.pointcloud import farthest_point_indices
+from registry import Material
+from sim import build_scene, push_sampler
+from sim.episode import record_push
+
+
+def interact(model: LearnedSimulator, material: Material, seed: int, strategy: str, interactions: int,
+             search: SearchConfig, curiosity: CuriosityConfig) -> list[float]:
+    """|normalized φ error| of the first property after each of `interactions` pushes on one object.
+
+    strategy: "curiosity" (the model chooses) or "random" (the registry's push sampler).
+    """
+    if strategy not in ("curiosity", "random"):
+        raise ValueError(f"unknown strategy {strategy!r} (curiosity | random)")
+    rng = np.random.default_rng(seed)
+    info = model.config.material(material.name)
+    properties = {k: q.sample(rng) for k, q in material.properties.items()}
+    geometry = {k: q.sample(rng) for k, q in material.geometry.items()}
+    scene = build_scene(material)
+    scene.reset(geometry, material.physical_parameters(properties), rng)
+    keep = np.sort(farthest_point_indices(scene.positions(), material.particles.recorded))
+    truth = normalize_phi(info.scales, [properties[k] for k in info.properties])
+    belief = np.asarray(info.mean_phi())
+    pushes, errors = [], []
+    for _ in range(interactions):
+        obj = scene.positions()[keep]
+        if strategy == "curiosity":
+            action = choose_push(model, material.name, obj, belief, material.interaction.workspace, curiosity, rng)
+        else:
+            action = push_sampler(material.interaction.sampler)(scene.positions(), material, rng)
+        pushes.append(record_push(scene, action, material, keep))
+        episode = Episode(name=f"seed{seed}", tool=material.tool.kind, tool_radius=material.tool.radius,
+                          pushes=tuple(pushes))
+        result = adapt(model, episode, material.name, None, search)
+        belief = result.estimate.mean
+        errors.append(float(abs(result.estimate.phi[0] - truth[0])))
+    return errors
+
+
+def compare_strategies(model: LearnedSimulator, material: Material, seeds: list[int], interactions: int,
+                       search: SearchConfig, curiosity: CuriosityConfig) -> dict:
+    """Mean |φ error| after each interaction, per strategy, over the objects `seeds` make."""
+    out = {}
+    for strategy in ("curiosity", "random"):
+        errors = np.array([interact(model, material, s, strategy, interactions, search, curiosity) for s in seeds])
+        out[strategy] = {"mean_abs_error": errors.mean(axis=0).tolist(), "std": errors.std(axis=0).tolist()}
+    return out

@@ -1,0 +1,82 @@
+"""The estimation objective: how far the model's predicted push outcomes land from the observed ones.
+
+Every candidate φ of a batch and every recorded push is one graph of a single batched rollout.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from adaptigraph.dynamics.config import ModelInputError
+from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.steps import PushSteps, cut_push
+from adaptigraph.dynamics.windows import start_state
+from adaptigraph.episodes import Episode
+from adaptigraph.metrics import chamfer, mse
+
+
+@dataclass(frozen=True)
+class Observations:
+    """One object's recorded interactions, cut into model steps."""
+
+    episode: str
+    material: str
+    pushes: tuple[PushSteps, ...]
+
+
+def observations(model: LearnedSimulator, episode: Episode, material: str, first: int | None = None) -> Observations:
+    """The first `first` pushes of an episode (all when None), checked against what the model needs."""
+    info = model.config.material(material)
+    pushes = episode.pushes[:first] if first else episode.pushes
+    if not pushes:
+        raise ModelInputError(f"episode {episode.name!r} has no pushes to estimate from")
+    for k, push in enumerate(pushes):
+        if len(push.time) < model.config.history:
+            raise ModelInputError(f"episode {episode.name!r}, push {k:02d}: {len(push.time)} frames, fewer than the "
+                                  f"model's history of {model.config.history}")
+    return Observations(episode.name, material, tuple(cut_push(p, info.tool_travel) for p in pushes))
+
+
+class Objective:
+    """cost(φ) = mean over pushes of the distance between predicted and observed final states.
+
+    The distance is Chamfer (m) for point sets, or the MSE of corresponding points (m²) when the
+    registry asks for it (e.g. box corners) and the data have correspondence.
+    """
+
+    def __init__(self, model: LearnedSimulator, obs: Observations, cost: str = "chamfer"):
+        if cost not in ("chamfer", "corner_mse"):
+            raise ModelInputError(f"unknown estimation cost {cost!r} (chamfer | corner_mse)")
+        if cost == "corner_mse" and not all(p.correspondence for p in obs.pushes):
+            raise ModelInputError("corner_mse needs particle correspondence; these observations have none")
+        self.model, self.obs, self.cost = model, obs, cost
+        self.groups = defaultdict(list)  # pushes of equal length roll out together
+        for j, push in enumerate(obs.pushes):
+            self.groups[push.steps].append(j)
+        self.evaluations = 0
+
+    def per_push(self, candidates: np.ndarray) -> np.ndarray:
+        """[B, J] cost of each candidate (normalized φ, [B, P]) on each push."""
+        candidates = np.atleast_2d(np.asarray(candidates, np.float64))
+        out = np.zeros((len(candidates), len(self.obs.pushes)))
+        with torch.no_grad():
+            for members in self.groups.values():
+                pairs = [(b, j) for b in range(len(candidates)) for j in members]
+                state, tools = start_state(self.model, [self.obs.pushes[j] for _, j in pairs],
+                                           [self.obs.material] * len(pairs), [candidates[b] for b, _ in pairs])
+                final = self.model.rollout(state, tools)[-1]
+                bounds = np.cumsum([0] + state.object_counts)
+                for k, (b, j) in enumerate(pairs):
+                    observed = self.obs.pushes[j].object[-1]
+                    pred, truth = final[bounds[k]:bounds[k + 1]], torch.from_numpy(observed.astype(np.float64))
+                    out[b, j] = float(chamfer(pred, truth) if self.cost == "chamfer" else mse(pred, truth))
+        self.evaluations += len(candidates)
+        return out
+
+    def __call__(self, candidates: np.ndarray) -> np.ndarray:
+        """[B] mean cost over pushes."""
+        return self.per_push(candidates).mean(axis=1)

@@ -1,0 +1,107 @@
+"""Property search with Optuna over the extended normalized domain, in batches of candidates.
+
+GP-based Bayesian optimization for one property, CMA-ES for several; each batch of trials is
+asked together, evaluated in one batched model rollout, and told together.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+EDGE = 0.02  # an estimate within this (normalized) distance of the domain's edge is flagged
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    trials: int = 50  # objective evaluations (the original: 50 calls)
+    batch: int = 10  # candidates asked, evaluated in one rollout, then told together
+    startup: int = 10  # space-filling trials (a grid, for one property) before the GP takes over
+    extension: float = 0.2  # search [-e, 1 + e] in normalized units: objects beyond the training range
+    sampler: str = "auto"  # auto (GP for 1-D, CMA-ES otherwise) | gp | cmaes | tpe | random
+    seed: int = 0
+    temperature: float = 0.05  # τ of the belief π(φ) ∝ E_push[exp(-cost / (τ · min cost))]
+    grid: int = 29  # belief grid points per dimension (1-D; 15 per dimension beyond): 0.05 apart
+
+
+@dataclass
+class Estimate:
+    phi: np.ndarray  # [P] normalized best φ
+    cost: float
+    mean: np.ndarray  # [P] belief mean, normalized
+    std: np.ndarray  # [P] belief standard deviation, normalized
+    outside_training_range: bool  # the estimate lies outside [0, 1] in some property
+    at_domain_edge: bool  # ... or at the edge of the searched domain: the model cannot tell
+    trials: list[tuple[list[float], float]] = field(default_factory=list)  # (φ, cost) in trial order
+    grid: np.ndarray | None = None  # [G, P] belief grid, normalized
+    grid_costs: np.ndarray | None = None  # [G] mean cost on the grid: the error landscape
+    seconds: float = 0.0
+
+
+def make_sampler(config: SearchConfig, dims: int):
+    import optuna
+
+    kind = config.sampler if config.sampler != "auto" else ("gp" if dims == 1 else "cmaes")
+    if kind == "gp":
+        return optuna.samplers.GPSampler(seed=config.seed, n_startup_trials=config.startup,
+                                         deterministic_objective=True)
+    if kind == "cmaes":
+        return optuna.samplers.CmaEsSampler(sigma0=0.2, seed=config.seed, n_startup_trials=0)
+    if kind == "tpe":
+        return optuna.samplers.TPESampler(seed=config.seed, n_startup_trials=config.startup)
+    if kind == "random":
+        return optuna.samplers.RandomSampler(seed=config.seed)
+    raise ValueError(f"unknown sampler {config.sampler!r} (auto | gp | cmaes | tpe | random)")
+
+
+def belief(per_push: Callable[[np.ndarray], np.ndarray], dims: int, config: SearchConfig):
+    """Mean and std of π(φ) ∝ mean_push exp(-c_push(φ) / (τ c*)) on a grid over the searched domain.
+
+    Costs are scaled by the best grid cost c*, so τ is relative and the belief's width does not
+    depend on the object's size or the unit of the cost.
+    """
+    n = config.grid if dims == 1 else 15
+    axis = np.linspace(-config.extension, 1 + config.extension, n)
+    grid = np.stack(np.meshgrid(*[axis] * dims, indexing="ij"), axis=-1).reshape(-1, dims)
+    costs = per_push(grid)  # [G, J]
+    scale = max(costs.mean(axis=1).min(), 1e-12) * config.temperature
+    weights = np.exp(-(costs - costs.min()) / scale).mean(axis=1)
+    weights /= weights.sum()
+    mean = weights @ grid
+    std = np.sqrt(np.maximum(weights @ (grid - mean) ** 2, 0.0))
+    return mean, std, grid, costs.mean(axis=1)
+
+
+def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], config: SearchConfig,
+           storage: str | None = None, study_name: str | None = None) -> Estimate:
+    """Minimize the mean over pushes of `per_push` ([B, P] normalized candidates -> [B, J] costs)."""
+    import optuna
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # the GP's small linear algebra is slower threaded
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    started = time.perf_counter()
+    low, high = -config.extension, 1.0 + config.extension
+    study = optuna.create_study(direction="minimize", sampler=make_sampler(config, len(names)), storage=storage,
+                                study_name=study_name, load_if_exists=False)
+    if len(names) == 1 and config.startup:  # a regular grid covers one property better than random draws
+        for value in np.linspace(low, high, min(config.startup, config.trials)):
+            study.enqueue_trial({names[0]: float(value)})
+    trials: list[tuple[list[float], float]] = []
+    while len(trials) < config.trials:
+        asked = [study.ask() for _ in range(min(config.batch, config.trials - len(trials)))]
+        candidates = np.array([[t.suggest_float(n, low, high) for n in names] for t in asked])
+        costs = per_push(candidates).mean(axis=1)
+        for trial, x, c in zip(asked, candidates, costs):
+            study.tell(trial, float(c))
+            trials.append((x.tolist(), float(c)))
+    best = min(trials, key=lambda t: t[1])
+    mean, std, grid, landscape = belief(per_push, len(names), config)
+    phi = np.asarray(best[0])
+    return Estimate(phi=phi, cost=best[1], mean=mean, std=std,
+                    outside_training_range=bool(np.any((phi < 0) | (phi > 1))),
+                    at_domain_edge=bool(np.any((phi < low + EDGE) | (phi > high - EDGE))),
+                    trials=trials, grid=grid, grid_costs=landscape, seconds=time.perf_counter() - started)

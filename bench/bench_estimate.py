@@ -1,0 +1,46 @@
+"""Benchmark: wall time of one rope object's estimation (50 trials, 5 interactions) on this machine.
+
+    python bench/bench_estimate.py --model MODEL --data FILE [--objects 5] [--pushes 5]
+
+Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the file
+carries true properties.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from adaptigraph.dynamics.io import load_model
+from adaptigraph.episodes import EpisodeReader
+from adaptigraph.estimation.evaluate import adapt_file, score
+from adaptigraph.estimation.search import SearchConfig
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True, help="a model file")
+    parser.add_argument("--data", required=True, help="an episode file")
+    parser.add_argument("--objects", type=int, default=5)
+    parser.add_argument("--pushes", type=int, default=5)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    model, _ = load_model(args.model)
+    with EpisodeReader(args.data) as reader:
+        names = set(reader.names[: args.objects])
+    start = time.perf_counter()
+    adaptations = adapt_file(model, args.data, names, args.pushes, SearchConfig())
+    seconds = (time.perf_counter() - start) / len(adaptations)
+    print(f"{len(adaptations)} objects, {args.pushes} pushes each, 50 trials: {seconds:.2f} s per object "
+          f"(search {sum(a.estimate.seconds for a in adaptations) / len(adaptations):.2f} s; goal <= 3 s)")
+    try:
+        print(score(adaptations))
+    except ValueError as exc:
+        print(exc)
+
+
+if __name__ == "__main__":
+    main()

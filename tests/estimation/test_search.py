@@ -1,0 +1,54 @@
+"""Property search: finds known minima, in batches, flags out-of-range answers, reports a belief."""
+
+import numpy as np
+import pytest
+
+from adaptigraph.estimation.search import SearchConfig, search
+
+
+class Bowl:
+    """Per-push costs with a known minimum; counts the batches it is called with."""
+
+    def __init__(self, centre, pushes=3):
+        self.centre, self.pushes, self.batches = np.asarray(centre, float), pushes, []
+
+    def __call__(self, candidates):
+        self.batches.append(len(candidates))
+        d = np.linalg.norm(candidates - self.centre, axis=1)
+        return 0.01 + np.stack([d * (1 + 0.1 * j) for j in range(self.pushes)], axis=1)
+
+
+def test_gp_search_finds_a_1d_minimum_in_batches():
+    bowl = Bowl([0.3])
+    config = SearchConfig(trials=30, batch=10, seed=1)
+    est = search(bowl, ["stiffness"], config)
+    assert abs(est.phi[0] - 0.3) < 0.05
+    assert bowl.batches[:3] == [10, 10, 10]  # asked, evaluated and told ten at a time
+    assert len(est.trials) == 30 and est.cost == min(c for _, c in est.trials)
+    assert abs(est.mean[0] - 0.3) < 0.05 and 0 < est.std[0] < 0.2
+    assert not est.outside_training_range and not est.at_domain_edge
+
+
+def test_cmaes_search_finds_a_2d_minimum():
+    est = search(Bowl([0.7, 0.2]), ["a", "b"], SearchConfig(trials=60, batch=10, seed=0))
+    assert np.linalg.norm(est.phi - [0.7, 0.2]) < 0.1
+    assert est.grid.shape == (225, 2)
+
+
+def test_beyond_the_training_range_is_flagged_and_the_domain_edge_too():
+    outside = search(Bowl([1.12]), ["s"], SearchConfig(trials=20, seed=0))
+    assert outside.outside_training_range and not outside.at_domain_edge
+    beyond = search(Bowl([3.0]), ["s"], SearchConfig(trials=20, seed=0))
+    assert beyond.at_domain_edge and beyond.phi[0] > 1.15
+
+
+def test_same_seed_same_estimate():
+    a = search(Bowl([0.4]), ["s"], SearchConfig(trials=20, seed=3))
+    b = search(Bowl([0.4]), ["s"], SearchConfig(trials=20, seed=3))
+    assert a.trials == b.trials
+
+
+def test_a_flat_objective_gives_a_wide_belief():
+    flat = lambda c: np.ones((len(c), 2))  # noqa: E731
+    est = search(flat, ["s"], SearchConfig(trials=10, seed=0))
+    assert est.std[0] == pytest.approx(1.4 / np.sqrt(12), rel=0.05)  # uniform over [-0.2, 1.2]

@@ -1,0 +1,46 @@
+"""The estimate flow on a file without properties: per-episode estimates, MLflow runs, a results file."""
+
+import json
+
+import mlflow
+import pytest
+
+from adaptigraph.episodes import EpisodeReader, EpisodeWriter
+from flows.estimation import estimate
+from flows.models import train
+
+
+@pytest.fixture(scope="module")
+def model_and_measurements(tmp_path_factory):
+    ref = train(material="rope", profile="tiny", seed=5, progress=False)
+    measured = tmp_path_factory.mktemp("measured") / "rope-measured.h5"
+    with EpisodeReader(ref["dataset"]["path"]) as reader, EpisodeWriter(measured, "rope", "measured/test-rig") as out:
+        for episode in list(reader)[:2]:
+            out.write(type(episode)(name=f"obj-{episode.name}", tool=episode.tool, tool_radius=episode.tool_radius,
+                                    pushes=episode.pushes))  # no properties, no effects: unknown, as measured
+    return ref, measured
+
+
+def test_estimate_every_object_of_a_measurement_file(model_and_measurements):
+    ref, measured = model_and_measurements
+    result = estimate(model=ref["model_uri"], measurements=str(measured), pushes=1, trials=6)
+    assert set(result["estimates"]) == {"obj-000000", "obj-000001"}
+    for e in result["estimates"].values():
+        assert set(e["phi"]) == {"stiffness"} and e["truth"] is None
+        assert len(e["std"]) == 1 and e["checked_on"] == "held-out pushes"
+    with open(result["results"]) as fh:
+        assert json.load(fh) == result["estimates"]
+    children = mlflow.search_runs(filter_string=f"tags.mlflow.parentRunId = '{result['run_id']}'",
+                                  output_format="list")
+    assert len(children) == 2
+    history = mlflow.tracking.MlflowClient().get_metric_history(children[0].info.run_id, "trial_cost")
+    assert len(history) == 6
+
+
+def test_a_second_estimate_is_a_cache_hit_and_aliases_are_pinned(model_and_measurements):
+    ref, measured = model_and_measurements
+    name = ref["model_uri"].removeprefix("models:/").rsplit("/", 1)[0]
+    first = estimate(model=f"models:/{name}@newest", measurements=str(measured), pushes=1, trials=6)
+    again = estimate(model=f"models:/{name}@newest", measurements=str(measured), pushes=1, trials=6)
+    assert first["model_uri"].startswith(f"models:/{name}/")
+    assert again["run_id"] == first["run_id"]  # cached: no new MLflow run
