@@ -62,8 +62,9 @@ class ModelConfig:
     use_material: bool = True  # the material one-hot on every node (the paper's M)
     use_properties: bool = True  # normalized φ on object nodes (the paper's φ)
     history: int = 3  # h: positions of the last h steps enter the features (paper: 3)
-    hidden: int = 64  # latent width; 150 in the paper, 64 keeps 500-graph batches fast on 2 cores
-    propagation_steps: int = 3  # L message-passing steps (paper: 3)
+    hidden: int = 48  # latent width; 150 in the paper; 48 keeps 6 steps as cheap as 3 at 64 on 2 cores
+    propagation_steps: int = 6  # L message-passing steps; a stiff rope moves as a whole, so its 25-30 cm must
+    # lie within L hops of <= 5 cm; with the paper's L = 3, stiff ropes' rollouts were the worst (measured)
     mlp_layers: int = 2  # hidden layers per MLP (GNS: 2)
     layer_norm: bool = True  # LayerNorm after encoder and processor MLPs: stabler long rollouts
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit

@@ -5,7 +5,6 @@ Every candidate φ of a batch and every recorded push is one graph of a single b
 
 from __future__ import annotations
 
-from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,26 +53,28 @@ class Objective:
         if cost == "corner_mse" and not all(p.correspondence for p in obs.pushes):
             raise ModelInputError("corner_mse needs particle correspondence; these observations have none")
         self.model, self.obs, self.cost = model, obs, cost
-        self.groups = defaultdict(list)  # pushes of equal length roll out together
-        for j, push in enumerate(obs.pushes):
-            self.groups[push.steps].append(j)
+        # pushes of different lengths roll out together: shorter tool paths are padded with their last
+        # position and each push's outcome is read at its own last step
+        longest = max(p.steps for p in obs.pushes)
+        self.padded = [PushSteps(p.object, np.concatenate([p.tool, np.repeat(p.tool[-1:], longest - p.steps, 0)]),
+                                 p.correspondence) for p in obs.pushes]
         self.evaluations = 0
 
     def per_push(self, candidates: np.ndarray) -> np.ndarray:
         """[B, J] cost of each candidate (normalized φ, [B, P]) on each push."""
         candidates = np.atleast_2d(np.asarray(candidates, np.float64))
         out = np.zeros((len(candidates), len(self.obs.pushes)))
+        pairs = [(b, j) for b in range(len(candidates)) for j in range(len(self.obs.pushes))]
         with torch.no_grad():
-            for members in self.groups.values():
-                pairs = [(b, j) for b in range(len(candidates)) for j in members]
-                state, tools = start_state(self.model, [self.obs.pushes[j] for _, j in pairs],
-                                           [self.obs.material] * len(pairs), [candidates[b] for b, _ in pairs])
-                final = self.model.rollout(state, tools)[-1]
-                bounds = np.cumsum([0] + state.object_counts)
-                for k, (b, j) in enumerate(pairs):
-                    observed = self.obs.pushes[j].object[-1]
-                    pred, truth = final[bounds[k]:bounds[k + 1]], torch.from_numpy(observed.astype(np.float64))
-                    out[b, j] = float(chamfer(pred, truth) if self.cost == "chamfer" else mse(pred, truth))
+            state, tools = start_state(self.model, [self.padded[j] for _, j in pairs], [self.obs.material] * len(pairs),
+                                       [candidates[b] for b, _ in pairs])
+            path = self.model.rollout(state, tools)
+        bounds = np.cumsum([0] + state.object_counts)
+        for k, (b, j) in enumerate(pairs):
+            push = self.obs.pushes[j]
+            pred = path[push.steps - 1, bounds[k]:bounds[k + 1]]
+            truth = torch.from_numpy(push.object[-1].astype(np.float64))
+            out[b, j] = float(chamfer(pred, truth) if self.cost == "chamfer" else mse(pred, truth))
         self.evaluations += len(candidates)
         return out
 

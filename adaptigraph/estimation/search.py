@@ -20,7 +20,7 @@ EDGE = 0.02  # an estimate within this (normalized) distance of the domain's edg
 class SearchConfig:
     trials: int = 50  # objective evaluations (the original: 50 calls)
     batch: int = 10  # candidates asked, evaluated in one rollout, then told together
-    startup: int = 10  # space-filling trials (a grid, for one property) before the GP takes over
+    startup: int = 20  # space-filling trials (a grid, for one property) before the GP (the original: 20 of 50)
     extension: float = 0.2  # search [-e, 1 + e] in normalized units: objects beyond the training range
     sampler: str = "auto"  # auto (GP for 1-D, CMA-ES otherwise) | gp | cmaes | tpe | random
     seed: int = 0
