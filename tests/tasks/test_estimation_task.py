@@ -8,6 +8,7 @@ import pytest
 from adaptigraph.episodes import EpisodeReader, EpisodeWriter
 from flows.estimation import estimate
 from flows.models import train
+from tasks.tracking import experiment_id
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +31,8 @@ def test_estimate_every_object_of_a_measurement_file(model_and_measurements):
         assert len(e["std"]) == 1 and e["checked_on"] == "held-out pushes"
     with open(result["results"]) as fh:
         assert json.load(fh) == result["estimates"]
-    children = mlflow.search_runs(filter_string=f"tags.mlflow.parentRunId = '{result['run_id']}'",
-                                  output_format="list")
+    children = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
+                                  filter_string=f"tags.mlflow.parentRunId = '{result['run_id']}'")
     assert len(children) == 2
     history = mlflow.tracking.MlflowClient().get_metric_history(children[0].info.run_id, "trial_cost")
     assert len(history) == 6
