@@ -177,15 +177,14 @@ def cmd_estimate(args: argparse.Namespace) -> dict:
 def cmd_demo(args: argparse.Namespace) -> dict:
     from flows.models import demo
 
-    result = demo(material="rope", profile=args.profile, progress=True)
+    result = demo(material=args.material, profile=args.profile, progress=True)
     data, model, evaluation = result["generate"], result["train"], result["evaluate"]
     print(f"dataset: {data['path']}", file=sys.stderr)
     print(f"model: {model['model_uri']} (run {model['run_id']})", file=sys.stderr)
     print(evaluation["table"], file=sys.stderr)
     print(f"plot: {evaluation['plot']}", file=sys.stderr)
     estimates = result["estimate"]["estimates"]
-    print(f"stiffness of {len(estimates)} held-out ropes, estimated from 3 pushes (true, estimated, N*m^2):",
-          file=sys.stderr)
+    print(f"properties of {len(estimates)} held-out objects, estimated from their first pushes:", file=sys.stderr)
     for name, e in estimates.items():
         for prop, value in e["phi"].items():
             print(f"  {name} {prop}: true {e['truth'][prop]:.3g}, estimated {value:.3g}; rollout Chamfer on the "
@@ -238,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, help="objective evaluations per object (default 50)")
     p.add_argument("--seed", type=int, default=0)
     p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
+    p.add_argument("--material", default="rope")
     p.add_argument("--profile", default="quick")
     return parser
 
