@@ -256,7 +256,21 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     return tuple(known)
 
 
-GRACE = 15.0  # s after Ctrl-C or kill before worker threads (a training, say) are cut off
+GRACE = 30.0  # s after Ctrl-C or kill before worker threads (a training, say) are cut off
+_RESULT = {"fd": None, "lock": threading.Lock(), "interrupted": False}  # where --json writes its object, once
+
+
+def _emit(payload: dict) -> None:
+    with _RESULT["lock"]:
+        if _RESULT["fd"] is not None:
+            os.write(_RESULT["fd"], (json.dumps(payload, sort_keys=True) + "\n").encode())
+            os.close(_RESULT["fd"])
+            _RESULT["fd"] = None
+
+
+def _hard_exit(code: int) -> None:
+    _emit({"error": "interrupted"})
+    os._exit(code)
 
 
 def _terminate(signum, frame):
@@ -264,10 +278,22 @@ def _terminate(signum, frame):
 
     Nothing is lost by the hard exit: every file is written atomically and training checkpoints each epoch.
     """
-    timer = threading.Timer(GRACE, os._exit, args=(128 + signum,))
+    if _RESULT["interrupted"]:  # Prefect re-sends SIGTERM to us after its own handler: unwind only once
+        return
+    _RESULT["interrupted"] = True
+    timer = threading.Timer(GRACE, _hard_exit, args=(128 + signum,))
     timer.daemon = True
     timer.start()
     raise KeyboardInterrupt
+
+
+def _interruptions() -> tuple[type[BaseException], ...]:
+    """Ctrl-C, and Prefect's TerminationSignal (what SIGTERM becomes inside a flow run)."""
+    found: list[type[BaseException]] = [KeyboardInterrupt]
+    exceptions = sys.modules.get("prefect.exceptions")
+    if exceptions is not None and hasattr(exceptions, "TerminationSignal"):
+        found.append(exceptions.TerminationSignal)
+    return tuple(found)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -277,9 +303,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
     signal.signal(signal.SIGINT, _terminate)
     # In --json mode everything but the result (Prefect and taichi logs, subprocess output) goes to stderr.
-    result_fd = os.dup(1) if args.json else None
     if args.json:
         sys.stdout.flush()
+        _RESULT["fd"] = os.dup(1)
         os.dup2(2, 1)
     code, payload = 0, None
     try:
@@ -290,12 +316,13 @@ def main(argv: list[str] | None = None) -> int:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"adaptigraph {args.command}: error: {message}", file=sys.stderr)
         code, payload = 2, {"error": message}
-    except KeyboardInterrupt:
+    except BaseException as exc:  # noqa: BLE001 - only interruptions are handled; anything else re-raises
+        if not isinstance(exc, _interruptions()):
+            raise
+        _RESULT["interrupted"] = True
         print(f"adaptigraph {args.command}: interrupted; nothing partial was kept", file=sys.stderr)
         code, payload = 130, {"error": "interrupted"}
-    if result_fd is not None:
-        with os.fdopen(result_fd, "w") as out:
-            out.write(json.dumps(payload, sort_keys=True) + "\n")
+    _emit(payload)
     return code
 
 
