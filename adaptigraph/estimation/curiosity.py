@@ -26,7 +26,6 @@ class CuriosityConfig:
     temperature: float = 0.01  # m, MPPI softmax temperature on the score
     noise: float = 0.03  # m, std of MPPI perturbations of push end points
     min_distance: float = 0.02  # m, d_min: the tool may not start closer than this to the object
-    push_length: tuple[float, float] = (0.08, 0.15)  # m
     seed: int = 0
 
 
@@ -64,22 +63,26 @@ def score(model: LearnedSimulator, material: str, obj: np.ndarray, actions: np.n
     return out - PENALTY * (start_gap < config.min_distance)
 
 
-def sample_actions(obj: np.ndarray, count: int, config: CuriosityConfig, rng: np.random.Generator) -> np.ndarray:
-    """Pushes aimed near the object from random directions, of random length."""
+def sample_actions(obj: np.ndarray, count: int, push_length: tuple[float, float],
+                   rng: np.random.Generator) -> np.ndarray:
+    """Pushes aimed near the object from random directions, of a length in `push_length` (m)."""
     centre = obj[rng.integers(len(obj), size=count), :2] + rng.normal(scale=0.02, size=(count, 2))
     angle = rng.uniform(0, 2 * np.pi, count)
     direction = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    length = rng.uniform(*config.push_length, size=count)
+    length = rng.uniform(*push_length, size=count)
     back = rng.uniform(0.03, 0.06, size=count)
     start = centre - back[:, None] * direction
     return np.concatenate([start, start + length[:, None] * direction], axis=1)
 
 
 def choose_push(model: LearnedSimulator, material: str, obj: np.ndarray, unit_phi: np.ndarray,
-                workspace: tuple[float, float, float, float], config: CuriosityConfig,
-                rng: np.random.Generator) -> np.ndarray:
-    """The push [x0, y0, x1, y1] (m) maximizing the penalized predicted displacement, by MPPI."""
-    actions = sample_actions(obj, config.samples, config, rng)
+                workspace: tuple[float, float, float, float], push_length: tuple[float, float],
+                config: CuriosityConfig, rng: np.random.Generator) -> np.ndarray:
+    """The push [x0, y0, x1, y1] (m) maximizing the penalized predicted displacement, by MPPI.
+
+    workspace and push_length come from the material's registry entry (`interaction`).
+    """
+    actions = sample_actions(obj, config.samples, push_length, rng)
     scores = score(model, material, obj, actions, unit_phi, workspace, config)
     best, best_score = actions[np.argmax(scores)], scores.max()
     for _ in range(config.iterations):

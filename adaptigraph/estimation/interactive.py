@@ -39,7 +39,8 @@ def interact(model: LearnedSimulator, material: Material, seed: int, strategy: s
     for _ in range(interactions):
         obj = scene.positions()[keep]
         if strategy == "curiosity":
-            action = choose_push(model, material.name, obj, belief, material.interaction.workspace, curiosity, rng)
+            action = choose_push(model, material.name, obj, belief, material.interaction.workspace,
+                                 material.interaction.push_length, curiosity, rng)
         else:
             action = push_sampler(material.interaction.sampler)(scene.positions(), material, rng)
         pushes.append(record_push(scene, action, material, keep))

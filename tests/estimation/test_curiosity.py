@@ -48,8 +48,8 @@ def test_penalties_for_a_close_start_and_for_leaving_the_workspace(model):
 
 def test_chosen_push_starts_clear_of_the_object(model):
     obj = rope()
-    action = choose_push(model, "rope", obj, np.array([0.5]), WORKSPACE, CuriosityConfig(samples=16, iterations=1),
-                         np.random.default_rng(0))
+    action = choose_push(model, "rope", obj, np.array([0.5]), WORKSPACE, get_material("rope").interaction.push_length,
+                         CuriosityConfig(samples=16, iterations=1), np.random.default_rng(0))
     assert action.shape == (4,)
     assert np.min(np.linalg.norm(obj[:, :2] - action[:2], axis=1)) >= 0.02
 
