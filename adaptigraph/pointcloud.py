@@ -29,3 +29,45 @@ def farthest_point_indices(points: np.ndarray, count: int) -> np.ndarray:
         chosen[k] = int(np.argmax(nearest))
         nearest = np.minimum(nearest, np.linalg.norm(points - points[chosen[k]], axis=1))
     return chosen
+
+
+def order_chain(points: np.ndarray) -> np.ndarray:
+    """Indices that order an unordered sample of a curve (a rope's centreline) from one end to the other.
+
+    The longest path of the Euclidean minimum spanning tree gives the curve's two ends and its course;
+    points off that path are placed by the nearest path point (then by distance along the path).
+
+    Args:
+        points: [N, D] points sampled along one open curve, N >= 2, in any order.
+    Returns:
+        [N] int64 permutation of range(N).
+    """
+    from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree, shortest_path
+    from scipy.spatial.distance import pdist, squareform
+
+    points = np.asarray(points, np.float64)
+    n = len(points)
+    if n < 2:
+        return np.arange(n, dtype=np.int64)
+    dist = squareform(pdist(points)) + 1e-12 * (1 - np.eye(n))  # zero distances would drop edges
+    tree = minimum_spanning_tree(dist)
+    hops = shortest_path(tree, directed=False)
+    end = int(np.argmax(hops[0]))
+    other = int(np.argmax(hops[end]))
+    _, parents = breadth_first_order(tree, end, directed=False)
+    path = [other]
+    while path[-1] != end:
+        path.append(int(parents[path[-1]]))
+    path = np.array(path[::-1])
+    along = hops[end][path]  # arc length of the path points from `end`
+    nearest = np.argmin(dist[:, path], axis=1)
+    key = along[nearest] + np.where(np.isin(np.arange(n), path), 0.0, 1e-9 * np.arange(n))
+    return np.argsort(key, kind="stable").astype(np.int64)
+
+
+def resample_polyline(points: np.ndarray, count: int) -> np.ndarray:
+    """[count, D] points equally spaced by arc length along the polyline through `points` (in order)."""
+    points = np.asarray(points, np.float64)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    target = np.linspace(0.0, s[-1], count)
+    return np.stack([np.interp(target, s, points[:, d]) for d in range(points.shape[1])], axis=1)

@@ -13,7 +13,6 @@ import yaml
 from pydantic import ValidationError
 
 from adaptigraph.hashing import value_sha256
-
 from registry.schema import Effect, Material, Profile, Quantity, Registry, RegistryError
 
 __all__ = ["Effect", "Material", "Profile", "Quantity", "Registry", "RegistryError",
@@ -23,7 +22,15 @@ DEFAULT_PATH = Path(__file__).with_name("materials.yaml")
 
 
 def default_registry_path() -> Path:
-    return Path(os.environ.get("ADAPTIGRAPH_REGISTRY") or DEFAULT_PATH)
+    """$ADAPTIGRAPH_REGISTRY, else the project's own registry (written by add-effect) when it has one,
+    else the shipped registry/materials.yaml."""
+    if os.environ.get("ADAPTIGRAPH_REGISTRY"):
+        return Path(os.environ["ADAPTIGRAPH_REGISTRY"])
+    from adaptigraph.settings import project_home
+    from registry.edit import project_registry
+
+    local = project_registry(project_home())
+    return local if local.is_file() else DEFAULT_PATH
 
 
 def _one_line(err: ValidationError) -> str:

@@ -26,21 +26,33 @@ materials:
         description: Coulomb friction coefficient between rope and table (static = kinetic)
         default: 0.5
         range: [0.05, 1.5]
+        bounds: [0.0, 3.0]
+        separated_by: >-
+          fast pushes: after the stick stops the rope slides v^2/(2 mu g), which no bending stiffness mimics;
+          at slow speed friction and bending trade off (only EI/(mu m g) matters)
       mass:
         unit: kg
         description: total mass of the rope
         default: 0.02
         range: [0.005, 0.1]
+        bounds: [0.001, 1.0]
+        separated_by: >-
+          fast pushes, where inertia matters; in quasi-static pushing only EI/m counts, so mass and
+          stiffness are one knob (or weigh the rope)
       damping:
         unit: 1/s
         description: linear velocity damping (air drag and internal losses)
         default: 1.0
         range: [0.0, 20.0]
+        bounds: [0.0, 100.0]
+        separated_by: "pushes at two speeds: drag grows with speed, Coulomb friction does not"
       table_tilt:
         unit: rad
         description: table tilt about the y axis; positive tilts gravity towards +x
         default: 0.0
         range: [-0.35, 0.35]
+        bounds: [-0.6, 0.6]
+        separated_by: "pushes in opposite directions along x: the downhill drift keeps its sign"
     geometry:
       length: {unit: m, description: rope length, bounds: [0.05, 1.0], range: [0.25, 0.30]}
       radius: {unit: m, description: rope radius (half thickness), bounds: [0.001, 0.02], range: [0.004, 0.006]}

@@ -78,6 +78,8 @@ class Effect(_Frozen):
     description: str = ""
     default: float
     range: tuple[float, float] = Field(description="admissible values, e.g. for hidden-effect data")
+    bounds: tuple[float, float] | None = Field(None, description="physical limits, when promoted to a property")
+    separated_by: str = Field("", description="an interaction that brings this effect out apart from the others")
 
     @model_validator(mode="after")
     def _check(self) -> Effect:
@@ -86,6 +88,8 @@ class Effect(_Frozen):
             raise ValueError(f"range {list(self.range)} must be finite with low <= high")
         if not lo <= self.default <= hi:
             raise ValueError(f"default {self.default} lies outside range {list(self.range)}")
+        if self.bounds is not None and not self.bounds[0] <= lo <= hi <= self.bounds[1]:
+            raise ValueError(f"bounds {list(self.bounds)} must contain range {list(self.range)}")
         return self
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from adaptigraph.pointcloud import order_chain, resample_polyline
 from registry import Material
 from sim.rope import RopeSimulator
 
@@ -55,13 +56,26 @@ class RopeScene:
         self.sim.set_parameters(params)
         self.sim.v.from_numpy(np.zeros((self.sim.capacity, 3)))
 
+    def place(self, points: np.ndarray, params: dict[str, float]) -> None:
+        """Rebuild the rope at rest from an observed point set (any count, any order), e.g. a measured frame.
+
+        The points are ordered along the rope and resampled to the simulated particle count; the rope
+        radius is the points' median height (the centreline of a rope lying on the table).
+        """
+        points = np.asarray(points, np.float64)
+        self.radius = float(np.clip(np.median(points[:, 2]), 1e-3, None))
+        chain = resample_polyline(points[order_chain(points)][:, :2], self.material.particles.simulated)
+        positions = np.concatenate([chain, np.full((len(chain), 1), self.radius)], axis=1)
+        self.sim.reset(positions, self.radius, params)
+
     def positions(self) -> np.ndarray:
         """[N, 3] simulated particle centres, m."""
         return self.sim.positions()
 
-    def start_push(self, start: np.ndarray, end: np.ndarray) -> None:
-        tool = self.material.tool
-        self.sim.set_tool(start, end, self.material.interaction.tool_speed, tool.radius)
+    def start_push(self, start: np.ndarray, end: np.ndarray, speed: float | None = None,
+                   radius: float | None = None) -> None:
+        """The stick goes down at `start` and moves to `end` (registry speed and radius unless given)."""
+        self.sim.set_tool(start, end, speed or self.material.interaction.tool_speed, radius or self.material.tool.radius)
 
     def advance(self, duration: float) -> None:
         self.sim.advance(duration)

@@ -1,0 +1,313 @@
+"""Which declared effect is missing: refit each candidate in the simulator and score it against a null.
+
+The physics probe: every recorded push is replayed in the material's simulator from its recorded
+start state (sim/replay.py). First the object's properties φ are fitted per object with every effect
+at its default (the base). Then each candidate effect, one at a time, is fitted as one value shared
+by all objects, on the first pushes of each object, and scored by the share of the base's error it
+removes on the other pushes (held out). The same procedure on data with no hidden effect (the null)
+gives the gain that fitting freedom alone buys; a candidate counts only when its gain clears the
+null's 99th percentile. Signatures (how the outcome moves when a knob moves) tell which candidates,
+or which candidate and property, the data cannot tell apart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from adaptigraph.episodes import Episode
+from adaptigraph.metrics import chamfer
+from registry import Material
+from registry.schema import from_unit
+
+FRAMES = 6  # recorded frames per push a replay is compared at (the pushing phase too, not only the end)
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    property_grid: int = 10  # normalized φ values tried per object, over [-extension, 1 + extension]
+    effect_grid: int = 7  # values tried per candidate over its declared range (its default is added)
+    extension: float = 0.2  # as in estimation: objects beyond the training range are found
+    bootstrap: int = 400  # resamples of the held-out pushes for intervals and the null's percentile
+    null_quantile: float = 0.99  # a candidate must clear this percentile of its null gain
+    confusable: float = 0.9  # |cos| of two signatures above which the data cannot tell them apart
+    workers: int = 1
+    seed: int = 0
+
+
+@dataclass
+class Fit:
+    """Per-push final-state Chamfer (m) of one parameter setting, fit and held-out pushes apart."""
+
+    fit: np.ndarray
+    held_out: np.ndarray
+
+
+@dataclass
+class Candidate:
+    effect: str
+    value: float  # fitted value, registry units
+    default: float
+    gain: float  # share of the base's held-out error removed (0..1; < 0: worse)
+    interval: tuple[float, float]  # bootstrap 5-95% over held-out pushes
+    null_gain: float = float("nan")  # the same statistic on data without a hidden effect
+    null_threshold: float = float("nan")  # the null's `null_quantile` percentile
+    curve: list[tuple[float, float]] = field(default_factory=list)  # (value, mean fit error) over the grid
+    samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
+
+    @property
+    def score(self) -> float:
+        """Gain beyond the null."""
+        return self.gain - (self.null_gain if np.isfinite(self.null_gain) else 0.0)
+
+    @property
+    def clears_null(self) -> bool:
+        threshold = self.null_threshold if np.isfinite(self.null_threshold) else 0.0
+        floor = self.null_gain if np.isfinite(self.null_gain) else 0.0
+        return bool(self.gain > floor and self.interval[0] > threshold)
+
+    def as_dict(self) -> dict:
+        return {"effect": self.effect, "score": self.score, "gain": self.gain, "interval": list(self.interval),
+                "value": self.value, "default": self.default, "null_gain": self.null_gain,
+                "null_threshold": self.null_threshold, "clears_null": self.clears_null,
+                "curve": [list(c) for c in self.curve]}
+
+
+@dataclass
+class Probe:
+    """What the probe found on one set of episodes."""
+
+    material: str
+    properties: dict[str, dict[str, float]]  # per episode the base fit of φ, registry units
+    base_error: float  # mean held-out final-state Chamfer of the base, m
+    candidates: list[Candidate]  # ranked, best first
+    signatures: dict[str, np.ndarray]  # knob -> unit signature vector (for the |cos| matrix)
+    pushes: tuple[int, int]  # (fit, held-out) pushes
+    confusable: float = 0.9
+
+    def cosines(self) -> tuple[list[str], np.ndarray]:
+        names = list(self.signatures)
+        mat = np.array([[abs(float(self.signatures[a] @ self.signatures[b])) for b in names] for a in names])
+        return names, mat
+
+    def confused_pairs(self) -> list[tuple[str, str, float]]:
+        names, mat = self.cosines()
+        return [(names[i], names[j], float(mat[i, j])) for i in range(len(names)) for j in range(i + 1, len(names))
+                if mat[i, j] > self.confusable]
+
+
+def _cd(pred: np.ndarray, truth: np.ndarray) -> float:
+    return float(chamfer(torch.from_numpy(np.asarray(pred, np.float64)), torch.from_numpy(np.asarray(truth, np.float64))))
+
+
+def check_frames(push) -> np.ndarray:
+    """The frames a replay is compared at: `FRAMES` evenly spaced through the push, the last included."""
+    t = len(push.time)
+    return np.unique(np.linspace(0, t - 1, FRAMES + 1).round().astype(np.int64)[1:])
+
+
+class _Replayer:
+    """Errors of parameter settings on every push: mean Chamfer over the check frames, replayed in batches."""
+
+    def __init__(self, replays, episodes: list[Episode]):
+        self.replays, self.episodes = replays, episodes
+        self.split = [max(1, len(e.pushes) // 2) for e in episodes]
+        self.frames = [[check_frames(p) for p in e.pushes] for e in episodes]
+        self.simulations = 0
+
+    def run(self, settings: list[list[dict[str, float]]]) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
+        """settings[s][e]: the parameters of object e in setting s -> per setting: per push the simulated
+        states at the check frames, and [pushes] errors (m)."""
+        jobs, index = [], []
+        for s, per_episode in enumerate(settings):
+            for e, (episode, params) in enumerate(zip(self.episodes, per_episode)):
+                for k, push in enumerate(episode.pushes):
+                    jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
+                    index.append((s, e, k))
+        states = self.replays.run(jobs)
+        self.simulations += len(jobs)
+        out_states = [[] for _ in settings]
+        out_errors = [[] for _ in settings]
+        for (s, e, k), sim in zip(index, states):
+            recorded = self.episodes[e].pushes[k].object[self.frames[e][k]]
+            out_states[s].append(sim)
+            out_errors[s].append(np.mean([_cd(a, b) for a, b in zip(sim, recorded)]))
+        return out_states, [np.asarray(x) for x in out_errors]
+
+    def masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Boolean masks over the flattened pushes: fit and held-out (in-sample when an object has one push)."""
+        fit, held = [], []
+        for episode, n_fit in zip(self.episodes, self.split):
+            for k in range(len(episode.pushes)):
+                fit.append(k < n_fit)
+                held.append(k >= n_fit or len(episode.pushes) == 1)
+        return np.array(fit), np.array(held)
+
+    def episode_of(self) -> np.ndarray:
+        return np.concatenate([np.full(len(e.pushes), i) for i, e in enumerate(self.episodes)])
+
+
+def _refine(values: np.ndarray, costs: np.ndarray) -> float:
+    """The vertex of the parabola through the best grid point and its neighbours (the point at an edge)."""
+    i = int(np.argmin(costs))
+    if i == 0 or i == len(values) - 1:
+        return float(values[i])
+    x, y = values[i - 1:i + 2], costs[i - 1:i + 2]
+    denom = (x[0] - x[1]) * (x[0] - x[2]) * (x[1] - x[2])
+    a = (x[2] * (y[1] - y[0]) + x[1] * (y[0] - y[2]) + x[0] * (y[2] - y[1])) / denom
+    b = (x[2] ** 2 * (y[0] - y[1]) + x[1] ** 2 * (y[2] - y[0]) + x[0] ** 2 * (y[1] - y[2])) / denom
+    return float(np.clip(-b / (2 * a), x[0], x[2])) if a > 0 else float(values[i])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 0 else v
+
+
+def probe(material: Material, episodes: list[Episode], config: ProbeConfig = ProbeConfig(),
+          candidates: list[str] | None = None, progress=None) -> Probe:
+    """Fit the base and every candidate effect on `episodes`; rank candidates by held-out gain (no null yet).
+
+    Args:
+        candidates: effect names to try (default: every effect the material declares).
+        progress: optional callable(str) told what is being simulated.
+    """
+    names = list(material.effects) if candidates is None else candidates
+    for n in names:
+        material.check_effects({n: material.effects[n].default})
+    if len(material.properties) != 1:
+        raise NotImplementedError("the physics probe fits one property per object; this material declares "
+                                  f"{len(material.properties)}: {', '.join(material.properties)}")
+    from sim.replay import Replays
+
+    with Replays(material, config.workers) as replays:
+        return _probe(material, episodes, config, names, _Replayer(replays, episodes), progress)
+
+
+def _probe(material, episodes, config, names, rep, progress) -> Probe:
+    prop, quantity = next(iter(material.properties.items()))
+    lo, hi, log = quantity.range[0], quantity.range[1], quantity.sampling == "log_uniform"
+    fit_mask, held_mask = rep.masks()
+    owner = rep.episode_of()
+    say = progress or (lambda _msg: None)
+
+    def params(phi_unit: float, effects: dict[str, float] | None = None) -> dict[str, float]:
+        value = float(np.clip(from_unit(phi_unit, lo, hi, log), *quantity.bounds))
+        return material.physical_parameters({prop: value}, effects)
+
+    def per_object_fit(errors: list[np.ndarray], grid: np.ndarray) -> np.ndarray:
+        """[E] the refined φ of each object from its fit-push errors on the grid."""
+        costs = np.array([[err[(owner == e) & fit_mask].mean() for e in range(len(episodes))] for err in errors])
+        return np.array([_refine(grid, costs[:, e]) for e in range(len(episodes))])
+
+    # base: φ per object, every effect at its default
+    say(f"base: {prop} on {len(episodes)} object(s)")
+    grid = np.linspace(-config.extension, 1 + config.extension, config.property_grid)
+    finals_grid, errors_grid = rep.run([[params(g)] * len(episodes) for g in grid])
+    phi = per_object_fit(errors_grid, grid)
+    finals_base, (base,) = rep.run([[params(p) for p in phi]])
+    finals_base = finals_base[0]
+    # the property's signature: the outcome's change per unit φ around each object's fit
+    step = grid[1] - grid[0]
+    upper = np.clip(np.searchsorted(grid, phi), 1, len(grid) - 1)
+    offsets_ = np.concatenate([[0], np.cumsum([len(e.pushes) for e in episodes])])
+    sig = []
+    for e in range(len(episodes)):
+        for k in range(offsets_[e], offsets_[e + 1]):
+            if fit_mask[k]:
+                sig.append((finals_grid[upper[e]][k] - finals_grid[upper[e] - 1][k]).ravel() / step)
+    signatures = {prop: _unit(np.concatenate(sig))}
+
+    results = []
+    rng = np.random.default_rng(config.seed)
+    held = np.flatnonzero(held_mask)
+    draws = rng.integers(0, len(held), size=(config.bootstrap, len(held)))
+    for name in names:
+        effect = material.effects[name]
+        values = np.unique(np.concatenate([np.linspace(*effect.range, config.effect_grid), [effect.default]]))
+        say(f"candidate {name}: {len(values)} values")
+        finals, errors = rep.run([[params(p, {name: v}) for p in phi] for v in values])
+        fit_cost = np.array([err[fit_mask].mean() for err in errors])
+        best = _refine(values, fit_cost)
+        (_, (at_best,)) = rep.run([[params(p, {name: best}) for p in phi]])
+        if at_best[fit_mask].mean() > fit_cost.min():  # the parabola's vertex was worse than the grid's best
+            best = float(values[int(np.argmin(fit_cost))])
+            at_best = errors[int(np.argmin(fit_cost))]
+        gains = base[held] - at_best[held]
+        total = base[held].sum()
+        boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
+        results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
+                                 (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
+                                 curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot))
+        # signature: change of the outcome per unit of the effect's range around its default
+        i = int(np.searchsorted(values, effect.default))
+        a, b = (i - 1, i) if i > 0 else (0, 1)
+        width = (values[b] - values[a]) / max(effect.range[1] - effect.range[0], 1e-12)
+        signatures[name] = _unit(np.concatenate([(finals[b][k] - finals[a][k]).ravel() / width
+                                                 for k in np.flatnonzero(fit_mask)]))
+    results.sort(key=lambda c: -c.gain)
+    properties = {e.name: {prop: float(from_unit(p, lo, hi, log))} for e, p in zip(episodes, phi)}
+    return Probe(material.name, properties, float(base[held].mean()), results, signatures,
+                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable)
+
+
+def calibrate(result: Probe, null: Probe, quantile: float = 0.99) -> Probe:
+    """Attach each candidate's null gain and threshold (the `quantile` of its bootstrap distribution on
+    `null`, a probe of data without a hidden effect), then rank by gain beyond the null."""
+    by_name = {c.effect: c for c in null.candidates}
+    for c in result.candidates:
+        n = by_name.get(c.effect)
+        if n is not None:
+            c.null_gain = n.gain
+            c.null_threshold = float(np.quantile(n.samples, quantile)) if len(n.samples) else n.gain
+    result.candidates.sort(key=lambda c: -c.score)
+    return result
+
+
+def answer(result: Probe) -> str:
+    """The best candidate clearing its null, or "none"."""
+    for c in result.candidates:
+        if c.clears_null:
+            return c.effect
+    return "none"
+
+
+@dataclass
+class Diagnosis:
+    answer: str  # effect name or "none"
+    probe: Probe
+    confusions: list[dict]  # {a, b, cos, separate_by}
+
+    def ranking(self) -> list[dict]:
+        return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
+                 "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
+                 "clears_null": c.clears_null, "default": c.default} for c in self.probe.candidates]
+
+
+def diagnose(material: Material, episodes: list[Episode], null: Probe, config: ProbeConfig = ProbeConfig(),
+             candidates: list[str] | None = None, progress=None) -> Diagnosis:
+    """Probe `episodes`, calibrate against `null` (a probe of in-distribution data), answer, and say
+    which knobs these data cannot tell apart and what interaction would."""
+    result = calibrate(probe(material, episodes, config, candidates, progress), null, config.null_quantile)
+    confusions = []
+    for a, b, cos in result.confused_pairs():
+        hints = [f"{n}: {material.effects[n].separated_by}" for n in (a, b)
+                 if n in material.effects and material.effects[n].separated_by]
+        confusions.append({"a": a, "b": b, "cos": cos, "separate_by": "; ".join(hints) or "no declared interaction"})
+    return Diagnosis(answer(result), result, confusions)
+
+
+def probe_to_dict(p: Probe) -> dict:
+    return {"material": p.material, "properties": p.properties, "base_error": p.base_error, "pushes": list(p.pushes),
+            "confusable": p.confusable, "signatures": {k: v.tolist() for k, v in p.signatures.items()},
+            "candidates": [{**{k: v for k, v in c.__dict__.items() if k != "samples"}, "samples": c.samples.tolist()}
+                           for c in p.candidates]}
+
+
+def probe_from_dict(d: dict) -> Probe:
+    candidates = [Candidate(**{**c, "interval": tuple(c["interval"]), "curve": [tuple(x) for x in c["curve"]],
+                               "samples": np.asarray(c["samples"])}) for c in d["candidates"]]
+    return Probe(d["material"], d["properties"], d["base_error"], candidates,
+                 {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"])

@@ -1,0 +1,87 @@
+"""Replay a recorded push in the simulator from the recorded start state, with chosen physical parameters.
+
+The physics probe of discovery: the start frame (any particle count, any order) is rebuilt as a
+simulator state, the tool follows the recorded track (its measured speed, not the registry's), and
+the simulated object is read back at the recorded times.
+"""
+
+from __future__ import annotations
+
+from typing import Self
+
+import numpy as np
+
+from adaptigraph.episodes import Push
+from registry import Material
+from sim import build_scene
+
+
+def tool_motion(push: Push) -> tuple[np.ndarray, np.ndarray, float]:
+    """Start and end (x, y) of the tool's straight track and its speed (m/s), from the recorded frames."""
+    centre = np.asarray(push.tool, np.float64).mean(axis=1)[:, :2]
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
+    moving = np.flatnonzero(path >= path[-1] - 1e-6)
+    stop = float(push.time[moving[0]]) if len(moving) else float(push.time[-1])
+    speed = path[-1] / stop if stop > 0 and path[-1] > 0 else 0.0
+    return centre[0], centre[-1], speed
+
+
+def replay(material: Material, push: Push, params: dict[str, float], frames: np.ndarray | None = None,
+           tool_radius: float | None = None) -> np.ndarray:
+    """Simulated object particles at the recorded `frames` (default: the last one).
+
+    Returns:
+        [len(frames), N_sim, 3] m, N_sim = the material's simulated particle count.
+    """
+    frames = np.asarray([len(push.time) - 1] if frames is None else frames, np.int64)
+    scene = build_scene(material)
+    scene.place(push.object[0], params)
+    start, end, speed = tool_motion(push)
+    scene.start_push(start, end, speed or None, tool_radius)
+    out, now = [], 0.0
+    for f in frames:
+        t = float(push.time[f])
+        if t > now:
+            scene.advance(t - now)
+            now = t
+        out.append(scene.positions())
+    scene.end_push()
+    return np.asarray(out)
+
+
+def _replay_job(job: tuple[str, Push, dict[str, float], float | None, np.ndarray | None]) -> np.ndarray:
+    material_json, push, params, tool_radius, frames = job
+    return replay(Material.model_validate_json(material_json), push, params, frames, tool_radius)
+
+
+class Replays:
+    """Many replays of (push, parameters, tool radius, frames), in order, optionally in worker processes.
+
+    Use as a context manager: with workers > 1 one pool of spawned processes (one taichi program each)
+    serves every `run`; results do not depend on the number of workers.
+    """
+
+    def __init__(self, material: Material, workers: int = 1):
+        self.material_json, self.workers, self.pool = material.model_dump_json(), workers, None
+
+    def __enter__(self) -> Self:
+        if self.workers > 1:
+            import multiprocessing as mp
+
+            from sim.dataset import _init_worker
+
+            self.pool = mp.get_context("spawn").Pool(self.workers, initializer=_init_worker)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+            self.pool = None
+
+    def run(self, jobs: list[tuple[Push, dict[str, float], float | None, np.ndarray | None]]) -> list[np.ndarray]:
+        """Per job the simulated object at its frames, [F, N_sim, 3] m."""
+        payload = [(self.material_json, *job) for job in jobs]
+        if self.pool is None or len(payload) < 2:
+            return [_replay_job(j) for j in payload]
+        return self.pool.map(_replay_job, payload, chunksize=max(1, len(payload) // (4 * self.workers)))

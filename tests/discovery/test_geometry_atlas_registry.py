@@ -1,0 +1,72 @@
+"""Discovery building blocks that need no simulator: curve ordering, the residual atlas, the registry edit."""
+
+import numpy as np
+import pytest
+import yaml
+
+from adaptigraph.discovery.atlas import atlas
+from adaptigraph.discovery.compare import Residuals
+from adaptigraph.pointcloud import order_chain, resample_polyline
+from registry import DEFAULT_PATH, RegistryError, load_registry
+from registry.edit import promote_effect
+
+
+def curve(n=30):
+    t = np.linspace(0, 1, n)
+    return np.stack([0.27 * t, 0.05 * np.sin(6 * t), np.full(n, 0.005)], axis=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_order_chain_recovers_the_curve_from_any_permutation(seed):
+    points = curve()
+    perm = np.random.default_rng(seed).permutation(len(points))
+    order = perm[order_chain(points[perm])]
+    assert list(order) in (list(range(30)), list(range(29, -1, -1)))
+
+
+def test_resample_polyline_spacing_is_equal_and_ends_are_kept():
+    out = resample_polyline(curve(), 40)
+    gaps = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    assert np.allclose(out[[0, -1]], curve()[[0, -1]])
+    assert gaps.std() / gaps.mean() < 0.05
+
+
+def residuals(rng, pushes=10, per_push=200, bias=None, scale=0.003):
+    n = pushes * per_push
+    res = rng.normal(scale=scale, size=(n, 3))
+    near = rng.uniform(0, 0.2, n)
+    if bias is not None:
+        res[near < 0.02] += bias
+    return Residuals(residual=res, tool_distance=near, pushing=rng.uniform(size=n) < 0.8,
+                     speed=rng.uniform(0, 0.01, n), radial=rng.uniform(0, 1, n), direction=rng.uniform(-3, 3, n),
+                     x=rng.uniform(-0.3, 0.3, n), push=np.repeat(np.arange(pushes), per_push), exact=np.ones(n, bool))
+
+
+def test_atlas_flags_the_group_with_a_bias_and_nothing_on_null_like_data():
+    rng = np.random.default_rng(0)
+    null = residuals(rng)
+    same = atlas(residuals(rng), null)
+    assert not any(g.flagged for g in same)
+    biased = atlas(residuals(rng, bias=np.array([0.006, 0.0, 0.0])), null)
+    flagged = {(g.stratum, g.label) for g in biased if g.flagged}
+    assert ("distance to tool", "< 2 cm") in flagged
+    near = next(g for g in biased if g.label == "< 2 cm")
+    assert near.bias[0] == pytest.approx(0.006, abs=0.001) and near.ratio > 1.3
+    assert ("distance to tool", "> 10 cm") not in flagged
+
+
+def test_promote_effect_moves_it_to_the_properties_and_keeps_comments(tmp_path):
+    target = promote_effect(DEFAULT_PATH, tmp_path / "registry.yaml", "rope", "table_tilt")
+    rope = load_registry(target).materials["rope"]
+    assert list(rope.properties) == ["stiffness", "table_tilt"] and "table_tilt" not in rope.effects
+    tilt = rope.properties["table_tilt"]
+    assert tilt.range == (-0.35, 0.35) and tilt.bounds == (-0.6, 0.6) and tilt.sampling == "uniform"
+    assert "# The one place where materials are declared" in target.read_text()
+    shipped = yaml.safe_load(DEFAULT_PATH.read_text())
+    assert "table_tilt" in shipped["materials"]["rope"]["effects"]  # the shipped file is untouched
+
+
+def test_promote_effect_rejects_an_undeclared_effect_and_writes_nothing(tmp_path):
+    with pytest.raises(RegistryError, match=r"no effect 'glue'.*declared: table_friction, mass, damping, table_tilt"):
+        promote_effect(DEFAULT_PATH, tmp_path / "registry.yaml", "rope", "glue")
+    assert not (tmp_path / "registry.yaml").exists()
