@@ -67,6 +67,8 @@ class ModelConfig:
     # lie within L hops of <= 5 cm; with the paper's L = 3, stiff ropes' rollouts were the worst (measured)
     mlp_layers: int = 2  # hidden layers per MLP (GNS: 2)
     layer_norm: bool = True  # LayerNorm after encoder and processor MLPs: stabler long rollouts
+    global_context: bool = True  # a per-graph mean of the latents is fed back to every vertex at every step:
+    # stiff ropes move as one piece; without it the stiff quartile's rollouts were the worst (measured)
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)
 
@@ -95,17 +97,19 @@ class ModelConfig:
             m["phi_mean"] = tuple(m.get("phi_mean", ()))
             materials.append(MaterialInfo(**m))
         norm = Normalization(**data.pop("normalization"))
+        data.setdefault("global_context", False)  # files written before the option existed
         return cls(materials=tuple(materials), normalization=norm, **data)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     steps_ahead: int = 3  # K-step autoregressive loss with backpropagation through time (paper: 3)
-    batch_size: int = 32  # graphs per batch; 128 in the paper on a GPU, 32 keeps a CPU step fast
-    learning_rate: float = 1e-3  # Adam (paper: 1e-3)
+    batch_size: int = 16  # graphs per batch; 128 in the paper on a GPU; on a CPU budget more, smaller steps
+    # learned more per second (measured: batch 16 at lr 2e-3 beat 32 at 1e-3 in the same wall time)
+    learning_rate: float = 2e-3  # Adam (paper: 1e-3)
     lr_decay: float = 0.1  # final learning rate as a fraction of the first (exponential decay)
     epochs: int = 20  # passes over the training windows; the paper's 100k iterations are a GPU budget
-    noise: float = 3e-4  # m, std of Gaussian noise on input positions: robustness to own errors
+    noise: float = 6e-4  # m, std of Gaussian noise on input positions: robustness to own errors
     validation_fraction: float = 0.1  # of episodes, split by object, never by frame
     test_fraction: float = 0.2  # held-out objects (200 of the paper profile's 1000)
     split_seed: int = 0  # permutation of episodes into train/validation/test
@@ -123,6 +127,6 @@ VARIANTS = {
 # Training budget and model size per data profile: experiment files override these.
 PROFILES = {
     "tiny": (TrainConfig(epochs=1, batch_size=8), {"hidden": 16, "propagation_steps": 1, "mlp_layers": 1}),  # tests
-    "quick": (TrainConfig(epochs=16, threads=1), {}),  # ~13 min; two variants train side by side, a core each
+    "quick": (TrainConfig(epochs=8, threads=1), {}),  # ~10 min; two variants train side by side, a core each
     "paper": (TrainConfig(epochs=30, threads=1), {}),  # ~2 h per model, two side by side
 }

@@ -57,7 +57,8 @@ class LearnedSimulator(nn.Module):
         self.config = config
         self.slots = {slot: i for i, slot in enumerate(config.property_slots)}
         self.network = GraphNetwork(self.node_features, self.edge_features, config.hidden,
-                                    config.propagation_steps, config.mlp_layers, config.layer_norm)
+                                    config.propagation_steps, config.mlp_layers, config.layer_norm,
+                                    config.global_context)
 
     # ---- features ---------------------------------------------------------------------------
     @property
@@ -116,14 +117,15 @@ class LearnedSimulator(nn.Module):
         if c.tool_lookahead:
             ahead = torch.cat([state.objects[-1], tools_next])  # tools at their next position
             edge.append((ahead[receivers] - ahead[senders]) / norm.position * tool_edge[:, None])
-        return torch.cat(parts, dim=1).float(), torch.cat(edge, dim=1).float()
+        return torch.cat(parts, dim=1).float(), torch.cat(edge, dim=1).float(), graph_of
 
     # ---- dynamics ---------------------------------------------------------------------------
     def step(self, state: State, tools_next: torch.Tensor) -> torch.Tensor:
         """Predicted object positions one step ahead, [No, 3] m; the tool moves to `tools_next` [Mt, 3]."""
         receivers, senders, tool_edge = self.edges(state)
-        nodes, edges = self.features(state, tools_next, receivers, senders, tool_edge)
-        out = self.network(nodes, edges, receivers, senders)[: state.objects.shape[1]]
+        nodes, edges, graph_of = self.features(state, tools_next, receivers, senders, tool_edge)
+        out = self.network(nodes, edges, receivers, senders, graph_of if self.config.global_context else None)
+        out = out[: state.objects.shape[1]]
         return state.objects[-1] + out * self.config.normalization.velocity
 
     def rollout(self, state: State, tools_future: torch.Tensor) -> torch.Tensor:

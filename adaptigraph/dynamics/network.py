@@ -39,23 +39,33 @@ def initialize(module: nn.Module, seed: int) -> None:
 class Propagation(nn.Module):
     """One message-passing step with residual updates of edges and vertices.
 
-    e' = e + f_E(e, v_r, v_s);  v' = v + f_V(v, Σ_{edges into v} e')
+    e' = e + f_E(e, v_r, v_s);  v' = v + f_V(v, Σ_{edges into v} e' [, g])
     The first linear layer of f_E is split so node terms are computed per node, then gathered.
+    With `global_context`, g = f_G(mean of v over the vertex's graph) is broadcast back to every vertex:
+    one hop to the whole object, so a stiff rope can move as one piece whatever L is.
     """
 
-    def __init__(self, hidden: int, layers: int, layer_norm: bool):
+    def __init__(self, hidden: int, layers: int, layer_norm: bool, global_context: bool = False):
         super().__init__()
+        self.global_context = global_context
+        if global_context:
+            self.graph = mlp(hidden, hidden, hidden, 1, layer_norm)
         self.edge_in = nn.Linear(hidden, hidden)
         self.receiver_in = nn.Linear(hidden, hidden, bias=False)
         self.sender_in = nn.Linear(hidden, hidden, bias=False)
         self.edge_rest = mlp(hidden, hidden, hidden, layers - 1, layer_norm)
-        self.node = mlp(2 * hidden, hidden, hidden, layers, layer_norm)
+        self.node = mlp((2 + global_context) * hidden, hidden, hidden, layers, layer_norm)
 
-    def forward(self, v: torch.Tensor, e: torch.Tensor, receivers: torch.Tensor, senders: torch.Tensor):
+    def forward(self, v: torch.Tensor, e: torch.Tensor, receivers: torch.Tensor, senders: torch.Tensor,
+                graph_of: torch.Tensor | None = None, graph_size: torch.Tensor | None = None):
         pre = self.edge_in(e) + self.receiver_in(v)[receivers] + self.sender_in(v)[senders]
         e = e + self.edge_rest(torch.relu(pre))
         incoming = torch.zeros_like(v).index_add_(0, receivers, e)
-        v = v + self.node(torch.cat([v, incoming], dim=-1))
+        parts = [v, incoming]
+        if self.global_context:
+            pooled = torch.zeros(len(graph_size), v.shape[1], dtype=v.dtype).index_add_(0, graph_of, v)
+            parts.append(self.graph(pooled / graph_size[:, None])[graph_of])
+        v = v + self.node(torch.cat(parts, dim=-1))
         return v, e
 
 
@@ -63,19 +73,23 @@ class GraphNetwork(nn.Module):
     """Maps vertex and edge features to one 3-vector per vertex.
 
     Shapes:
-        nodes [V, node_features], edges [E, edge_features], receivers/senders [E] -> [V, 3]
+        nodes [V, node_features], edges [E, edge_features], receivers/senders [E],
+        graph_of [V] (the graph of each vertex; needed with global context) -> [V, 3]
     """
 
     def __init__(self, node_features: int, edge_features: int, hidden: int, steps: int, layers: int,
-                 layer_norm: bool):
+                 layer_norm: bool, global_context: bool = False):
         super().__init__()
         self.node_encoder = mlp(node_features, hidden, hidden, layers, layer_norm)
         self.edge_encoder = mlp(edge_features, hidden, hidden, layers, layer_norm)
-        self.steps = nn.ModuleList(Propagation(hidden, layers, layer_norm) for _ in range(steps))
+        self.steps = nn.ModuleList(Propagation(hidden, layers, layer_norm, global_context) for _ in range(steps))
         self.decoder = mlp(hidden, hidden, 3, layers, layer_norm=False)
 
-    def forward(self, nodes, edges, receivers, senders) -> torch.Tensor:
+    def forward(self, nodes, edges, receivers, senders, graph_of=None) -> torch.Tensor:
         v, e = self.node_encoder(nodes), self.edge_encoder(edges)
+        size = None
+        if graph_of is not None:
+            size = torch.bincount(graph_of).to(v.dtype).clamp_min(1.0)
         for step in self.steps:
-            v, e = step(v, e, receivers, senders)
+            v, e = step(v, e, receivers, senders, graph_of, size)
         return self.decoder(v)

@@ -45,7 +45,7 @@ def test_batched_prediction_equals_one_graph_at_a_time(model):
 def test_properties_change_the_prediction_and_tools_carry_no_phi(model):
     windows = Windows(PUSHES, model, ahead=1)
     state, futures, _ = windows.batch([3])
-    nodes, _ = model.features(state, futures[0], *model.edges(state))
+    nodes, _, _ = model.features(state, futures[0], *model.edges(state))
     slot = 2 + 1  # after the {object, tool} attribute and the material one-hot
     assert torch.all(nodes[state.objects.shape[1]:, slot] == 0)
     other = dataclasses.replace(state, phi=state.phi + 0.5)
