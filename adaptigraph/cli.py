@@ -196,6 +196,110 @@ def cmd_demo(args: argparse.Namespace) -> dict:
             "estimate": {"estimates": estimates, "run_id": result["estimate"]["run_id"]}}
 
 
+def _check_model_and_file(model_ref: str, measurements: str):
+    """Fail fast, before Prefect starts: the model resolves, the file follows the spec, materials match."""
+    from adaptigraph.dynamics.io import load_model
+    from adaptigraph.episodes import validate_file
+    from tasks.tracking import resolve_model
+
+    model, _ = load_model(resolve_model(model_ref))
+    material = validate_file(measurements)["material"]
+    model.config.material(material)
+    return model, material
+
+
+def _pushes_and_trials(args: argparse.Namespace) -> None:
+    if args.pushes < 1:
+        raise UsageError(f"--pushes {args.pushes}: must be at least 1")
+    if args.trials < 2:
+        raise UsageError(f"--trials {args.trials}: must be at least 2")
+
+
+def cmd_measure(args: argparse.Namespace) -> dict:
+    from adaptigraph.discovery.measurements import parse_effect, write_measurements
+    from registry import get_material
+
+    material = get_material(args.material)
+    effects = {}
+    for item in args.effect:
+        effects.update(parse_effect(item, material))
+    if args.episodes < 1 or args.pushes < 1:
+        raise UsageError("--episodes and --pushes must be at least 1")
+    path, truth = write_measurements(material, effects, args.episodes, args.pushes, args.seed, args.out,
+                                     workers=args.workers or os.cpu_count() or 1, tool_speed=args.tool_speed,
+                                     progress=not args.no_progress)
+    if not args.json:
+        print(f"measurements: {path} ({args.episodes} episodes x {args.pushes} pushes, hidden: "
+              f"{effects or 'none'}); truth: {truth}", file=sys.stderr)
+    return {"measurements": str(path), "truth": str(truth), "hidden": effects}
+
+
+def cmd_compare(args: argparse.Namespace) -> dict:
+    _pushes_and_trials(args)
+    _check_model_and_file(args.model, args.measurements)
+    from flows.discovery import compare
+
+    r = compare(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
+                seed=args.seed)
+    s, n = r["summary"], r["null_summary"]
+    print(f"rollout Chamfer on the predicted pushes: {s['rollout_chamfer'] * 1e3:.1f} mm (null, the model's own test "
+          f"data: {n['rollout_chamfer'] * 1e3:.1f} mm); one-step RMS {s['one_step_rms'] * 1e3:.2f} mm "
+          f"(null {n['one_step_rms'] * 1e3:.2f} mm)", file=sys.stderr)
+    print("where it fails: " + ("; ".join(r["flagged"]) or "no atlas group stands out from the null"), file=sys.stderr)
+    print(f"report: {r['report']} (MLflow run {r['run_id']})", file=sys.stderr)
+    return {k: r[k] for k in ("summary", "null_summary", "flagged", "estimates", "report", "results", "run_id",
+                              "model_uri", "correspondence")}
+
+
+def cmd_diagnose(args: argparse.Namespace) -> dict:
+    _pushes_and_trials(args)
+    _check_model_and_file(args.model, args.measurements)
+    from flows.discovery import diagnose
+
+    if args.null_objects < 2:
+        raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
+    r = diagnose(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
+                 seed=args.seed, workers=args.workers, null_objects=args.null_objects)
+    print("missing effect: " + (r["answer"] if r["answer"] != "none" else "none of the declared effects explains it"),
+          file=sys.stderr)
+    for row in r["ranking"]:
+        print(f"  {row['effect']:15s} score {row['score']:+.3f}  interval [{row['interval'][0]:+.3f}, "
+              f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
+              f"{'  (clears the null)' if row['clears_null'] else ''}", file=sys.stderr)
+    for c in r["confusions"]:
+        print(f"  cannot tell {c['a']} from {c['b']} (|cos| {c['cos']:.2f}); {c['separate_by']}", file=sys.stderr)
+    print(f"report: {r['report']} (MLflow run {r['run_id']})", file=sys.stderr)
+    return {"answer": r["answer"], "ranking": r["ranking"], "confusions": r["confusions"], "report": r["report"],
+            "run_id": r["run_id"], "compare_report": r["compare"]["report"]}
+
+
+def cmd_add_effect(args: argparse.Namespace) -> dict:
+    from flows.discovery import add_effect
+
+    out = add_effect(args.material, args.effect)
+    if not args.json:
+        print(f"{args.material}: {args.effect} is now a property ({', '.join(out['properties'])}); registry: "
+              f"{out['registry']}. Rerun generate/train/compare: only stages whose inputs changed rerun.",
+              file=sys.stderr)
+    return out
+
+
+def cmd_discover(args: argparse.Namespace) -> dict:
+    _pushes_and_trials(args)
+    _check_model_and_file(args.model, args.measurements)
+    from flows.discovery import discover
+
+    r = discover(model=args.model, measurements=args.measurements, profile=args.profile, pushes=args.pushes,
+                 trials=args.trials, seed=args.seed, epochs=args.epochs, workers=args.workers)
+    print(f"missing effect: {r['answer']}", file=sys.stderr)
+    if r["after"]:
+        print(f"measurement rollout Chamfer: {r['before']['rollout_chamfer'] * 1e3:.1f} mm before, "
+              f"{r['after']['rollout_chamfer'] * 1e3:.1f} mm after adding {r['answer']} "
+              f"({r['error_fall']:+.0%} fall); plot: {r['plot']}", file=sys.stderr)
+    print(f"MLflow parent run {r['run_id']}", file=sys.stderr)
+    return r
+
+
 # ---- parser -------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="adaptigraph", description=__doc__.splitlines()[0])
@@ -236,6 +340,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pushes", type=int, help="estimate from the first K pushes of each episode (default: all)")
     p.add_argument("--trials", type=int, help="objective evaluations per object (default 50)")
     p.add_argument("--seed", type=int, default=0)
+    p = add("measure", cmd_measure, "simulate measurements with a hidden effect (truth in FILE.truth.json)")
+    p.add_argument("--material", required=True)
+    p.add_argument("--effect", action="append", required=True, metavar="NAME=VALUE|none",
+                   help="the hidden effect (repeatable), or none for a control")
+    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--pushes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tool-speed", type=float, help="m/s of the pushes (default: the registry's)")
+    p.add_argument("--workers", type=int)
+    p.add_argument("--out", required=True)
+    p.add_argument("--no-progress", action="store_true")
+
+    def measured(p):
+        p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
+        p.add_argument("--measurements", required=True, help="an episode file (properties may be absent)")
+        p.add_argument("--pushes", type=int, default=2, help="estimate φ from each episode's first K pushes")
+        p.add_argument("--trials", type=int, default=30, help="estimation trials per object")
+        p.add_argument("--seed", type=int, default=0)
+
+    p = add("compare", cmd_compare, "compare a model with measurements: errors vs the null, residual atlas, report")
+    measured(p)
+    p = add("diagnose", cmd_diagnose, "rank the material's declared effects by how much of the mismatch each explains")
+    measured(p)
+    p.add_argument("--workers", type=int, help="simulation processes (default: one per core)")
+    p.add_argument("--null-objects", type=int, default=6,
+                   help="simulated objects without a hidden effect for the physics null (cached)")
+    p = add("add-effect", cmd_add_effect, "promote a declared effect to a property (edits the project registry)")
+    p.add_argument("--material", required=True)
+    p.add_argument("--effect", required=True)
+    p = add("discover", cmd_discover, "compare, diagnose, add the effect, retrain, compare again (one MLflow run)")
+    measured(p)
+    p.add_argument("--profile", default="quick", help="data profile for the retrained model")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--workers", type=int)
     p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
     p.add_argument("--material", default="rope")
     p.add_argument("--profile", default="quick")
@@ -303,9 +441,10 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
     signal.signal(signal.SIGINT, _terminate)
     # In --json mode everything but the result (Prefect and taichi logs, subprocess output) goes to stderr.
+    saved_stdout = None
     if args.json:
         sys.stdout.flush()
-        _RESULT["fd"] = os.dup(1)
+        _RESULT["fd"], saved_stdout = os.dup(1), os.dup(1)
         os.dup2(2, 1)
     code, payload = 0, None
     try:
@@ -323,6 +462,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"adaptigraph {args.command}: interrupted; nothing partial was kept", file=sys.stderr)
         code, payload = 130, {"error": "interrupted"}
     _emit(payload)
+    if saved_stdout is not None:  # called in-process (tests, scripts): give the caller its stdout back
+        sys.stdout.flush()
+        os.dup2(saved_stdout, 1)
+        os.close(saved_stdout)
     return code
 
 

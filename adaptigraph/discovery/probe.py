@@ -22,6 +22,7 @@ from adaptigraph.metrics import chamfer
 from registry import Material
 from registry.schema import from_unit
 
+MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
 FRAMES = 6  # recorded frames per push a replay is compared at (the pushing phase too, not only the end)
 
 
@@ -66,7 +67,7 @@ class Candidate:
     def clears_null(self) -> bool:
         threshold = self.null_threshold if np.isfinite(self.null_threshold) else 0.0
         floor = self.null_gain if np.isfinite(self.null_gain) else 0.0
-        return bool(self.gain > floor and self.interval[0] > threshold)
+        return bool(self.gain > max(floor, MIN_GAIN) and self.interval[0] > threshold)
 
     def as_dict(self) -> dict:
         return {"effect": self.effect, "score": self.score, "gain": self.gain, "interval": list(self.interval),
@@ -230,11 +231,19 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
         say(f"candidate {name}: {len(values)} values")
         finals, errors = rep.run([[params(p, {name: v}) for p in phi] for v in values])
         fit_cost = np.array([err[fit_mask].mean() for err in errors])
-        best = _refine(values, fit_cost)
+        # refine around the grid's best: halfway to each neighbour, then the parabola through the best three
+        i = int(np.argmin(fit_cost))
+        near = [0.5 * (values[i] + values[j]) for j in (i - 1, i + 1) if 0 <= j < len(values)]
+        _, extra = rep.run([[params(p, {name: v}) for p in phi] for v in near])
+        tried = np.concatenate([values, near])
+        costs = np.concatenate([fit_cost, [e[fit_mask].mean() for e in extra]])
+        order = np.argsort(tried)
+        all_errors = [*errors, *extra]
+        best = _refine(tried[order], costs[order])
         (_, (at_best,)) = rep.run([[params(p, {name: best}) for p in phi]])
-        if at_best[fit_mask].mean() > fit_cost.min():  # the parabola's vertex was worse than the grid's best
-            best = float(values[int(np.argmin(fit_cost))])
-            at_best = errors[int(np.argmin(fit_cost))]
+        if at_best[fit_mask].mean() > costs.min():  # the parabola's vertex was worse than the best tried
+            best = float(tried[int(np.argmin(costs))])
+            at_best = all_errors[int(np.argmin(costs))]
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))

@@ -1,0 +1,190 @@
+"""Flows of discovery: compare a model with measurements, diagnose the missing effect, add it, watch the error fall."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+from prefect import flow
+
+from adaptigraph.hashing import file_sha256
+from flows.models import describe_model, training_settings
+from tasks.discovery import (
+    NULL_PROBE_OBJECTS,
+    NULL_PROBE_SEED,
+    compare_measurements,
+    diagnose_measurements,
+    null_comparison,
+    null_probe,
+)
+from tasks.estimation import search_settings
+from tasks.tracking import pinned_model, resolve_model
+
+NULL_OBJECTS = 8  # in-distribution test objects the model's null is measured on
+ESTIMATION_PUSHES = 2  # φ is estimated on each object's first pushes; the others are predicted
+
+
+def _measurements(path: str) -> dict:
+    return {"path": str(Path(path).resolve()), "sha256": file_sha256(path)}
+
+
+def _model_dataset(info: dict) -> dict:
+    from flows.models import dataset_ref
+    from tasks.data import reference_ok
+
+    dataset = info["datasets"][0]
+    if not reference_ok(dataset):  # deleted or changed since training: regenerate the same data
+        from flows.generate import generate
+
+        dataset = dataset_ref(generate(material=dataset["material"], profile=dataset["profile"], seed=dataset["seed"]))
+    return dataset
+
+
+def probe_settings() -> dict:
+    """The probe's settings that decide its result (the number of worker processes does not)."""
+    from adaptigraph.discovery.probe import ProbeConfig
+
+    settings = dataclasses.asdict(ProbeConfig())
+    settings.pop("workers")
+    return settings
+
+
+@flow(name="compare")
+def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
+            parent_run_id: str | None = None) -> dict:
+    """Model vs measurements against the model's own null; HTML report and MLflow run."""
+    start = time.perf_counter()
+    model = pinned_model(model)
+    model_sha = file_sha256(resolve_model(model))
+    info = describe_model(model)
+    search = search_settings(trials, seed)
+    null = null_comparison(model, model_sha, _model_dataset(info), info["train_config"], NULL_OBJECTS, pushes, search)
+    result = compare_measurements(model, model_sha, _measurements(measurements), null, pushes, search,
+                                  parent_run_id=parent_run_id)
+    return {**result, "model_uri": model, "seconds": round(time.perf_counter() - start, 3)}
+
+
+@flow(name="diagnose")
+def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
+             workers: int | None = None, null_objects: int = NULL_PROBE_OBJECTS,
+             parent_run_id: str | None = None) -> dict:
+    """Compare, then rank the material's declared effects by how much of the mismatch each explains."""
+    from adaptigraph.episodes import EpisodeReader
+    from registry import get_material
+
+    start = time.perf_counter()
+    compared = compare(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
+                       parent_run_id=parent_run_id)
+    info = describe_model(compared["model_uri"])
+    material = get_material(info["datasets"][0]["material"])
+    settings, workers = probe_settings(), workers or os.cpu_count() or 1
+    with EpisodeReader(measurements) as reader:
+        pushes_per_object = max(len(e.pushes) for e in reader)
+    null = null_probe(material.model_dump_json(), null_objects, pushes_per_object, NULL_PROBE_SEED, settings, workers)
+    view = {"rollout Chamfer, measured (mm)": 1e3 * compared["summary"]["rollout_chamfer"],
+            "rollout Chamfer, null (mm)": 1e3 * compared["null_summary"]["rollout_chamfer"],
+            "flagged atlas groups": ", ".join(compared["flagged"]) or "none"}
+    result = diagnose_measurements(material.model_dump_json(), _measurements(measurements), null, settings, workers,
+                                   view, parent_run_id=parent_run_id)
+    return {**result, "compare": compared, "seconds": round(time.perf_counter() - start, 3)}
+
+
+def add_effect(material: str, effect: str) -> dict:
+    """Promote `effect` to a property of `material` in the project's registry (copied from the shipped one)."""
+    from adaptigraph.settings import project_home
+    from registry import default_registry_path, get_material, load_registry
+    from registry.edit import ensure_project_copy, project_registry, promote_effect
+
+    source = default_registry_path()
+    target = project_registry(project_home())
+    if source != target and "ADAPTIGRAPH_REGISTRY" not in os.environ:
+        source = ensure_project_copy(source, project_home())
+    elif source != target:
+        target = source  # the user chose a registry file: edit that one
+    promote_effect(source, target, material, effect)
+    declared = get_material(material, load_registry(target))
+    return {"registry": str(target), "material": material, "effect": effect,
+            "properties": list(declared.properties), "effects": list(declared.effects)}
+
+
+@flow(name="discover")
+def discover(model: str, measurements: str, profile: str = "quick", pushes: int = ESTIMATION_PUSHES, trials: int = 30,
+             seed: int = 0, epochs: int | None = None, workers: int | None = None,
+             null_objects: int = NULL_PROBE_OBJECTS, progress: bool = True) -> dict:
+    """compare -> diagnose -> add the effect -> regenerate, retrain -> compare again, as one MLflow parent run."""
+    import mlflow
+
+    from flows.generate import generate
+    from flows.models import dataset_ref
+    from tasks.discovery import _results, _write_json
+    from tasks.models import train_model
+    from tasks.tracking import experiment_id, log_json, model_ok
+
+    start = time.perf_counter()
+    name = Path(measurements).name
+    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"discover {name}",
+                          tags={"stage": "discover", "measurements": name}) as parent:
+        parent_id = parent.info.run_id
+        mlflow.log_params({"model": model, "measurements": measurements, "profile": profile, "pushes": pushes})
+        found = diagnose(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
+                         workers=workers, null_objects=null_objects, parent_run_id=parent_id)
+        before = found["compare"]
+        mlflow.set_tags({"lineage.compare_before": before["run_id"], "lineage.diagnose": found["run_id"]})
+        mlflow.log_metric("before.rollout_chamfer", before["summary"]["rollout_chamfer"])
+        out = {"answer": found["answer"], "ranking": found["ranking"], "diagnose_report": found["report"],
+               "before": {"model_uri": before["model_uri"], **before["summary"], "report": before["report"]}}
+        if found["answer"] == "none":
+            mlflow.set_tag("outcome", "no declared effect explains the mismatch")
+            log_json(out, "discover.json")
+            return {**out, "after": None, "run_id": parent_id, "seconds": round(time.perf_counter() - start, 3)}
+        info = describe_model(before["model_uri"])
+        material = info["datasets"][0]["material"]
+        added = add_effect(material, found["answer"])
+        mlflow.log_params({"added_effect": found["answer"], "registry": added["registry"]})
+        data = generate(material=material, profile=profile, seed=seed, progress=progress)
+        train_config, overrides = training_settings(profile, epochs, seed)
+        from flows.common import cached_call
+
+        trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],
+                                   profile=profile, train_config=train_config, overrides=overrides, progress=progress)
+        mlflow.set_tag("lineage.train_after", trained["run_id"])
+        after = compare(model=trained["model_uri"], measurements=measurements, pushes=pushes, trials=trials, seed=seed,
+                        parent_run_id=parent_id)
+        mlflow.set_tag("lineage.compare_after", after["run_id"])
+        mlflow.log_metric("after.rollout_chamfer", after["summary"]["rollout_chamfer"])
+        fall = 1.0 - after["summary"]["rollout_chamfer"] / before["summary"]["rollout_chamfer"]
+        mlflow.log_metric("error_fall", fall)
+        plot = _results(f"discover-{parent_id[:12]}.png")
+        _before_after_plot(before, after, found["answer"], plot)
+        mlflow.log_artifact(str(plot))
+        out.update({"added": added, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
+                    "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"]},
+                    "error_fall": fall, "plot": str(plot)})
+        log_json(out, "discover.json")
+        _write_json(out, _results(f"discover-{parent_id[:12]}.json"))
+    return {**out, "run_id": parent_id, "seconds": round(time.perf_counter() - start, 3)}
+
+
+def _before_after_plot(before: dict, after: dict, effect: str, path: Path) -> None:
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for label, ref, color in (("before", before, "tab:red"), (f"after adding {effect}", after, "tab:green")):
+        rows = [p for p in json.loads(Path(ref["results"]).read_text())["pushes"] if p["role"] == "prediction"]
+        longest = max(len(p["chamfer"]) for p in rows)
+        curve = np.nanmean([np.pad(np.array(p["chamfer"]), (0, longest - len(p["chamfer"])), constant_values=np.nan)
+                            for p in rows], axis=0)
+        axes[0].plot(np.arange(1, longest + 1), 1e3 * curve, color=color, label=label)
+        axes[1].bar(label, 1e3 * ref["summary"]["rollout_chamfer"], color=color)
+    axes[0].axhline(1e3 * before["null_summary"]["rollout_chamfer"], color="0.5", ls="--", label="null (before)")
+    axes[0].set_xlabel("model step of the push"), axes[0].set_ylabel("rollout Chamfer (mm)"), axes[0].legend(fontsize=8)
+    axes[1].set_ylabel("measurement rollout Chamfer at push end (mm)")
+    fig.tight_layout(), fig.savefig(path, dpi=100), plt.close(fig)

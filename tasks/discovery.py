@@ -1,0 +1,191 @@
+"""Prefect tasks of discovery: compare a model with measurements, diagnose the missing effect; MLflow runs.
+
+Each task is cached on the content of what it reads (model file, measurement file, data set), its
+settings and a hash of the code; the nulls (the model's own test data, the simulator on in-distribution
+data) are tasks of their own, so a new measurement file reuses them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import mlflow
+from prefect import task
+
+from adaptigraph.hashing import file_sha256, value_sha256
+from adaptigraph.settings import project_home
+from tasks.caching import code_digest, code_policy
+from tasks.tracking import experiment_id, flat, log_json, resolve_model
+
+COMPARE_CODE = ("adaptigraph.discovery", "adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes",
+                "adaptigraph.metrics")
+PROBE_CODE = ("adaptigraph.discovery", "sim", "registry", "adaptigraph.episodes", "adaptigraph.metrics")
+NULL_PROBE_OBJECTS = 6  # simulated objects without a hidden effect the physics null is measured on
+NULL_PROBE_SEED = 1_000_003  # their seed: far from the seeds of data sets and measurements
+
+
+def _results(name: str) -> Path:
+    folder = project_home() / "results"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / name
+
+
+def _write_json(obj, path: Path) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=float))
+    os.replace(tmp, path)
+    return path
+
+
+def _episodes(path: str, names: set[str] | None = None, limit: int | None = None):
+    from adaptigraph.episodes import EpisodeReader
+
+    out = []
+    with EpisodeReader(path) as reader:
+        material = reader.material
+        for episode in reader:
+            if names is None or episode.name in names:
+                out.append(episode)
+            if limit and len(out) >= limit:
+                break
+    return material, out
+
+
+def _test_objects(dataset: dict, train_config: dict, count: int) -> list[str]:
+    from adaptigraph.dynamics.pipeline import splits, train_config_from
+
+    return splits(dataset["path"], train_config_from(train_config))["test"][:count]
+
+
+@task(name="null_comparison", cache_policy=code_policy(*COMPARE_CODE), persist_result=True, result_serializer="json")
+def null_comparison(model_uri: str, model_sha256: str, dataset: dict, train_config: dict, count: int,
+                    pushes: int, search: dict) -> dict:
+    """The model compared with its own in-distribution test objects, by the same procedure: the null."""
+    from adaptigraph.discovery.compare import compare_episodes, save_comparison
+    from adaptigraph.dynamics.io import load_model
+    from adaptigraph.estimation.search import SearchConfig
+    from registry import get_material
+
+    model, _ = load_model(resolve_model(model_uri))
+    material, episodes = _episodes(dataset["path"], set(_test_objects(dataset, train_config, count)))
+    comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
+                                  get_material(material).estimation.cost)
+    key = value_sha256([model_sha256, dataset["sha256"], count, pushes, search, code_digest(*COMPARE_CODE)])[:16]
+    path = _results(f"null-comparison-{key}.npz")
+    save_comparison(comparison, path)
+    return {"path": str(path), "sha256": file_sha256(path), "summary": comparison.summary(None)}
+
+
+CORRESPONDENCE_NOTE = ("These measurements have no particle correspondence: rollout errors are Chamfer and EMD only "
+                       "(MSE needs correspondence), and one-step residuals are vectors to the nearest measured "
+                       "particle, so the atlas's biases are approximate.")
+
+
+@task(name="compare_measurements", cache_policy=code_policy(*COMPARE_CODE, ignore=("parent_run_id",)),
+      persist_result=True, result_serializer="json")
+def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, null: dict, pushes: int,
+                         search: dict, parent_run_id: str | None = None) -> dict:
+    """Estimate φ on each episode's first pushes, predict all, stratify the residuals against the null.
+
+    Returns {run_id, report, results, summary, null_summary, flagged, estimates}.
+    """
+    from adaptigraph.discovery.atlas import atlas
+    from adaptigraph.discovery.compare import compare_episodes, load_comparison
+    from adaptigraph.discovery.report import compare_report
+    from adaptigraph.dynamics.io import load_model
+    from adaptigraph.estimation.search import SearchConfig
+    from registry import get_material
+
+    model, _ = load_model(resolve_model(model_uri))
+    material, episodes = _episodes(measurements["path"])
+    model.config.material(material)  # another material than the model knows: a clear error
+    comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
+                                  get_material(material).estimation.cost)
+    null_comparison_ = load_comparison(null["path"])
+    groups = atlas(comparison.residuals, null_comparison_.residuals)
+    notes = [] if comparison.correspondence else [CORRESPONDENCE_NOTE]
+    name = Path(measurements["path"]).name
+    tags = {"stage": "compare", "measurements": name, **({"mlflow.parentRunId": parent_run_id} if parent_run_id else {})}
+    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"compare {name}", tags=tags) as run:
+        summary, null_summary = comparison.summary(), null_comparison_.summary(None)
+        mlflow.log_params({"model": model_uri, "measurements": measurements["path"],
+                           "measurements.sha256": measurements["sha256"], "pushes": pushes, **flat("search", search)})
+        mlflow.log_metrics({**{f"measured.{k}": v for k, v in summary.items() if isinstance(v, float)},
+                            **{f"null.{k}": v for k, v in null_summary.items() if isinstance(v, float)},
+                            "rollout_chamfer_ratio": summary["rollout_chamfer"] / null_summary["rollout_chamfer"],
+                            "flagged_groups": sum(g.flagged for g in groups)})
+        for i, p in enumerate(comparison.pushes):
+            mlflow.log_metric("push_rollout_chamfer", p.final_chamfer, step=i)
+        report = compare_report(_results(f"compare-{run.info.run_id[:12]}.html"),
+                                f"{material}: model vs {name}", comparison, null_comparison_, groups, notes)
+        result = {"summary": summary, "null_summary": null_summary, "estimates": comparison.estimates,
+                  "pushes": [p.__dict__ for p in comparison.pushes], "atlas": [g.as_dict() for g in groups],
+                  "correspondence": comparison.correspondence, "notes": notes}
+        results = _write_json(result, _results(f"compare-{run.info.run_id[:12]}.json"))
+        mlflow.log_artifact(str(report))
+        log_json(result, "comparison.json")
+    flagged = [f"{g.stratum}: {g.label}" for g in groups if g.flagged]
+    return {"run_id": run.info.run_id, "report": str(report), "results": str(results), "summary": summary,
+            "null_summary": null_summary, "flagged": flagged, "correspondence": comparison.correspondence,
+            "estimates": {k: {"phi": v["phi"]} for k, v in comparison.estimates.items()}}
+
+
+@task(name="null_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
+      result_serializer="json")
+def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_config: dict, workers: int = 1) -> dict:
+    """The physics probe on freshly simulated objects with every effect at its default (no hidden effect):
+    what fitting freedom alone buys. Independent of any model or measurement, so one serves them all."""
+    from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
+    from registry import Material, Profile
+    from sim.dataset import simulate_episodes
+
+    material = Material.model_validate_json(material_json)
+    profile = Profile(description="null", episodes=objects, pushes=pushes)
+    episodes = list(simulate_episodes(material, profile, seed, workers))
+    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
+    key = value_sha256([material_json, objects, pushes, seed, probe_config, code_digest(*PROBE_CODE)])[:16]
+    path = _write_json(probe_to_dict(result), _results(f"null-probe-{key}.json"))
+    return {"path": str(path), "sha256": file_sha256(path)}
+
+
+@task(name="diagnose_measurements",
+      cache_policy=code_policy(*PROBE_CODE, ignore=("workers", "parent_run_id", "model_view")),
+      persist_result=True, result_serializer="json")
+def diagnose_measurements(material_json: str, measurements: dict, null: dict, probe_config: dict, workers: int = 1,
+                          model_view: dict | None = None, parent_run_id: str | None = None) -> dict:
+    """Rank the material's declared effects by how much of the measurements' mismatch each explains.
+
+    Returns {answer, ranking, confusions, report, results, run_id, simulations}.
+    """
+    from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe_from_dict
+    from adaptigraph.discovery.report import diagnosis_report
+    from registry import Material
+
+    material = Material.model_validate_json(material_json)
+    file_material, episodes = _episodes(measurements["path"])
+    if file_material != material.name:
+        from registry import RegistryError
+
+        raise RegistryError(f"{measurements['path']}: measurements of {file_material!r}, not {material.name!r}")
+    null_probe_ = probe_from_dict(json.loads(Path(null["path"]).read_text()))
+    result = diagnose(material, episodes, null_probe_, ProbeConfig(**probe_config, workers=workers))
+    name = Path(measurements["path"]).name
+    tags = {"stage": "diagnose", "measurements": name, **({"mlflow.parentRunId": parent_run_id} if parent_run_id else {})}
+    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"diagnose {name}", tags=tags) as run:
+        mlflow.log_params({"measurements": measurements["path"], "answer": result.answer, **flat("probe", probe_config)})
+        for c in result.probe.candidates:
+            mlflow.log_metrics({f"score.{c.effect}": c.score, f"gain.{c.effect}": c.gain, f"value.{c.effect}": c.value})
+        mlflow.log_metric("base_replay_error", result.probe.base_error)
+        notes = [f"Objects' {', '.join(material.properties)} fitted per object in the simulator: "
+                 + "; ".join(f"{k}: {v}" for k, v in list(result.probe.properties.items())[:10])]
+        report = diagnosis_report(_results(f"diagnose-{run.info.run_id[:12]}.html"), f"{material.name}: which effect "
+                                  f"is missing in {name}", result.answer, result.probe, result.confusions, model_view,
+                                  notes)
+        payload = {"answer": result.answer, "ranking": result.ranking(), "confusions": result.confusions,
+                   "base_error": result.probe.base_error, "properties": result.probe.properties}
+        results = _write_json(payload, _results(f"diagnose-{run.info.run_id[:12]}.json"))
+        mlflow.log_artifact(str(report))
+        log_json(payload, "diagnosis.json")
+    return {**payload, "report": str(report), "results": str(results), "run_id": run.info.run_id}

@@ -1,0 +1,103 @@
+"""compare and diagnose end to end on the tiny profile: CLI, Prefect tasks, MLflow runs, reports, caching."""
+
+import json
+from pathlib import Path
+
+import mlflow
+import pytest
+
+from adaptigraph.cli import main
+from flows.models import train
+from tasks.tracking import experiment_id
+
+
+def run_json(capfd, argv):
+    code = main([*argv, "--json"])
+    out = capfd.readouterr().out.strip().splitlines()
+    return code, json.loads(out[-1]) if out else None
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    model = train(material="rope", profile="tiny", seed=5, progress=False)
+    folder = tmp_path_factory.mktemp("discovery")
+    files = {}
+    for name, effect in (("tilted", "table_tilt=0.3"), ("control", "none")):
+        files[name] = folder / f"{name}.h5"
+        assert main(["measure", "--material", "rope", "--effect", effect, "--episodes", "2", "--pushes", "3",
+                     "--seed", "21", "--workers", "1", "--out", str(files[name]), "--no-progress",
+                     ]) == 0
+    return model, files
+
+
+def test_compare_reports_errors_against_the_null_and_logs_a_run(setup, capfd):
+    model, files = setup
+    code, out = run_json(capfd, ["compare", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
+                                  "--pushes", "1", "--trials", "4"])
+    assert code == 0, out
+    assert out["summary"]["pushes"] == 4 and out["summary"]["objects"] == 2  # 2 pushes predicted per object
+    assert out["summary"]["rollout_chamfer"] > 0 and out["null_summary"]["rollout_chamfer"] > 0
+    assert set(out["estimates"]) == {"000000", "000001"}
+    html = Path(out["report"]).read_text()
+    assert html.startswith("<!doctype html>") and html.count("data:image/png;base64") == 4
+    assert "residual atlas" in html
+    run = mlflow.get_run(out["run_id"])
+    assert run.data.tags["stage"] == "compare" and "measured.rollout_chamfer" in run.data.metrics
+    artifacts = {a.path for a in mlflow.MlflowClient().list_artifacts(out["run_id"])}
+    assert Path(out["report"]).name in artifacts and "comparison.json" in artifacts
+    code, again = run_json(capfd, ["compare", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
+                                    "--pushes", "1", "--trials", "4"])
+    assert again["run_id"] == out["run_id"]  # cached
+
+
+def test_compare_without_correspondence_uses_set_distances_and_says_so(setup, tmp_path, capfd):
+    import numpy as np
+
+    from adaptigraph.episodes import EpisodeReader, EpisodeWriter, Push
+
+    model, files = setup
+    shuffled = tmp_path / "cloud.h5"
+    rng = np.random.default_rng(0)
+    with EpisodeReader(files["tilted"]) as reader, EpisodeWriter(shuffled, "rope", "measured/camera") as writer:
+        for episode in reader:
+            pushes = tuple(Push(object=np.stack([f[rng.permutation(len(f))] for f in p.object]), tool=p.tool,
+                                time=p.time, action=p.action, correspondence=False) for p in episode.pushes)
+            writer.write(type(episode)(name=episode.name, tool=episode.tool, tool_radius=episode.tool_radius,
+                                       pushes=pushes))
+    code, out = run_json(capfd, ["compare", "--model", model["model_uri"], "--measurements", str(shuffled),
+                                  "--pushes", "1", "--trials", "4"])
+    assert code == 0 and out["correspondence"] is False
+    assert np.isnan(out["summary"]["rollout_mse"]) if out["summary"]["rollout_mse"] is not None else True
+    assert "no particle correspondence" in Path(out["report"]).read_text()
+
+
+def test_compare_rejects_a_file_of_another_material(setup, tmp_path, capfd):
+    from adaptigraph.episodes import EpisodeReader, EpisodeWriter
+
+    model, files = setup
+    other = tmp_path / "cloth.h5"
+    with EpisodeReader(files["control"]) as reader, EpisodeWriter(other, "cloth", "measured/x") as writer:
+        writer.write(next(iter(reader)))
+    code = main(["compare", "--model", model["model_uri"], "--measurements", str(other)])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and "cloth" in err[-1] and "rope" in err[-1]
+
+
+def test_diagnose_names_the_hidden_tilt_and_answers_none_on_the_control(setup, capfd):
+    model, files = setup
+    code, tilted = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
+                                     "--pushes", "1", "--trials", "4", "--workers", "2",
+                                     "--null-objects", "3"])
+    assert code == 0, tilted
+    assert tilted["answer"] == "table_tilt", tilted["ranking"]
+    assert tilted["ranking"][0]["effect"] == "table_tilt"
+    assert 0.3 * 0.75 <= tilted["ranking"][0]["value"] <= 0.3 * 1.25
+    assert {r["effect"] for r in tilted["ranking"]} == {"table_friction", "mass", "damping", "table_tilt"}
+    assert "which effect is missing" in Path(tilted["report"]).read_text()
+    code, control = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
+                                      str(files["control"]), "--pushes", "1", "--trials", "4", "--workers", "2",
+                                     "--null-objects", "3"])
+    assert code == 0 and control["answer"] == "none", control["ranking"]
+    runs = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
+                              filter_string="tags.stage = 'diagnose'")
+    assert {r.data.params["answer"] for r in runs} >= {"table_tilt", "none"}

@@ -1,0 +1,63 @@
+"""Hidden-effect measurements (written like a rig's files) and the simulator replay of recorded pushes."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from adaptigraph.cli import main
+from adaptigraph.episodes import EpisodeReader
+from adaptigraph.metrics import chamfer
+from registry import get_material
+from sim.replay import replay, tool_motion
+
+
+@pytest.fixture(scope="module")
+def tilted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("measure") / "tilted.h5"
+    assert main(["measure", "--material", "rope", "--effect", "table_tilt=0.3", "--episodes", "2", "--pushes", "2",
+                 "--seed", "3", "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def test_measurements_carry_no_truth_and_the_truth_file_does(tilted):
+    with h5py.File(tilted, "r") as f:  # read raw, as another program would
+        for name, group in f["episodes"].items():
+            assert "properties" not in group.attrs and "effects" not in group.attrs and "seed" not in group.attrs
+            assert set(group["pushes"]) == {"00", "01"}
+    truth = json.loads((tilted.parent / "tilted.h5.truth.json").read_text())
+    assert truth["hidden"] == ["table_tilt"] and truth["effects"] == {"table_tilt": 0.3}
+    assert set(truth["episodes"]) == {"000000", "000001"}
+    assert all(e["effects"]["table_tilt"] == 0.3 and "stiffness" in e["properties"] for e in truth["episodes"].values())
+
+
+def test_an_undeclared_effect_is_one_clear_error_and_nothing_is_written(tmp_path, capfd):
+    out = tmp_path / "x.h5"
+    assert main(["measure", "--material", "rope", "--effect", "glue=1", "--out", str(out)]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no effect 'glue'" in err[0] and "table_tilt" in err[0]
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_replay_with_the_true_physics_matches_and_a_wrong_tilt_does_not(tilted):
+    rope = get_material("rope")
+    truth = json.loads((tilted.parent / "tilted.h5.truth.json").read_text())
+    with EpisodeReader(tilted) as reader:
+        episode = next(iter(reader))
+    physics = truth["episodes"][episode.name]
+    push = episode.pushes[1]
+    start, end, speed = tool_motion(push)
+    assert speed == pytest.approx(rope.interaction.tool_speed, rel=0.05)
+    assert np.allclose(start, push.action[:2], atol=1e-4) and np.allclose(end, push.action[2:], atol=1e-4)
+    measured = torch.from_numpy(push.object[-1].astype(np.float64))
+
+    def error(effects):
+        final = replay(rope, push, rope.physical_parameters(physics["properties"], effects))[-1]
+        return float(chamfer(torch.from_numpy(final), measured))
+
+    right, wrong = error(physics["effects"]), error({})
+    moved = float(chamfer(torch.from_numpy(push.object[0].astype(np.float64)), measured))
+    assert right < 0.005 < moved  # the rebuilt rope (30 of 40 particles) replays to within a few mm
+    assert wrong > 2 * right
