@@ -289,8 +289,11 @@ def cmd_discover(args: argparse.Namespace) -> dict:
     _check_model_and_file(args.model, args.measurements)
     from flows.discovery import discover
 
+    if args.null_objects < 2:
+        raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
     r = discover(model=args.model, measurements=args.measurements, profile=args.profile, pushes=args.pushes,
-                 trials=args.trials, seed=args.seed, epochs=args.epochs, workers=args.workers)
+                 trials=args.trials, seed=args.seed, epochs=args.epochs, workers=args.workers,
+                 null_objects=args.null_objects)
     print(f"missing effect: {r['answer']}", file=sys.stderr)
     if r["after"]:
         print(f"measurement rollout Chamfer: {r['before']['rollout_chamfer'] * 1e3:.1f} mm before, "
@@ -374,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="quick", help="data profile for the retrained model")
     p.add_argument("--epochs", type=int)
     p.add_argument("--workers", type=int)
+    p.add_argument("--null-objects", type=int, default=6)
     p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
     p.add_argument("--material", default="rope")
     p.add_argument("--profile", default="quick")

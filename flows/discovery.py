@@ -113,57 +113,69 @@ def add_effect(material: str, effect: str) -> dict:
 def discover(model: str, measurements: str, profile: str = "quick", pushes: int = ESTIMATION_PUSHES, trials: int = 30,
              seed: int = 0, epochs: int | None = None, workers: int | None = None,
              null_objects: int = NULL_PROBE_OBJECTS, progress: bool = True) -> dict:
-    """compare -> diagnose -> add the effect -> regenerate, retrain -> compare again, as one MLflow parent run."""
-    import mlflow
+    """compare -> diagnose -> add the effect -> regenerate, retrain -> compare again, as one MLflow parent run.
 
+    The parent run is created through the client and its id passed explicitly to the stages, which log
+    their own (child) runs; cached stages appear on the parent as lineage tags naming the runs that made them.
+    """
+    from mlflow.tracking import MlflowClient
+
+    from flows.common import cached_call
     from flows.generate import generate
     from flows.models import dataset_ref
     from tasks.discovery import _results, _write_json
     from tasks.models import train_model
-    from tasks.tracking import experiment_id, log_json, model_ok
+    from tasks.tracking import experiment_id, model_ok
 
     start = time.perf_counter()
     name = Path(measurements).name
-    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"discover {name}",
-                          tags={"stage": "discover", "measurements": name}) as parent:
-        parent_id = parent.info.run_id
-        mlflow.log_params({"model": model, "measurements": measurements, "profile": profile, "pushes": pushes})
+    client = MlflowClient()
+    parent_id = client.create_run(experiment_id(), run_name=f"discover {name}",
+                                  tags={"stage": "discover", "measurements": name}).info.run_id
+    status = "FAILED"
+    try:
+        for key, value in {"model": model, "measurements": measurements, "profile": profile, "pushes": pushes}.items():
+            client.log_param(parent_id, key, str(value))
         found = diagnose(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
                          workers=workers, null_objects=null_objects, parent_run_id=parent_id)
         before = found["compare"]
-        mlflow.set_tags({"lineage.compare_before": before["run_id"], "lineage.diagnose": found["run_id"]})
-        mlflow.log_metric("before.rollout_chamfer", before["summary"]["rollout_chamfer"])
+        client.set_tag(parent_id, "lineage.compare_before", before["run_id"])
+        client.set_tag(parent_id, "lineage.diagnose", found["run_id"])
+        client.log_metric(parent_id, "before.rollout_chamfer", before["summary"]["rollout_chamfer"])
         out = {"answer": found["answer"], "ranking": found["ranking"], "diagnose_report": found["report"],
-               "before": {"model_uri": before["model_uri"], **before["summary"], "report": before["report"]}}
-        if found["answer"] == "none":
-            mlflow.set_tag("outcome", "no declared effect explains the mismatch")
-            log_json(out, "discover.json")
-            return {**out, "after": None, "run_id": parent_id, "seconds": round(time.perf_counter() - start, 3)}
-        info = describe_model(before["model_uri"])
-        material = info["datasets"][0]["material"]
-        added = add_effect(material, found["answer"])
-        mlflow.log_params({"added_effect": found["answer"], "registry": added["registry"]})
-        data = generate(material=material, profile=profile, seed=seed, progress=progress)
-        train_config, overrides = training_settings(profile, epochs, seed)
-        from flows.common import cached_call
-
-        trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],
-                                   profile=profile, train_config=train_config, overrides=overrides, progress=progress)
-        mlflow.set_tag("lineage.train_after", trained["run_id"])
-        after = compare(model=trained["model_uri"], measurements=measurements, pushes=pushes, trials=trials, seed=seed,
-                        parent_run_id=parent_id)
-        mlflow.set_tag("lineage.compare_after", after["run_id"])
-        mlflow.log_metric("after.rollout_chamfer", after["summary"]["rollout_chamfer"])
-        fall = 1.0 - after["summary"]["rollout_chamfer"] / before["summary"]["rollout_chamfer"]
-        mlflow.log_metric("error_fall", fall)
-        plot = _results(f"discover-{parent_id[:12]}.png")
-        _before_after_plot(before, after, found["answer"], plot)
-        mlflow.log_artifact(str(plot))
-        out.update({"added": added, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
-                    "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"]},
-                    "error_fall": fall, "plot": str(plot)})
-        log_json(out, "discover.json")
-        _write_json(out, _results(f"discover-{parent_id[:12]}.json"))
+               "before": {"model_uri": before["model_uri"], **before["summary"], "report": before["report"]},
+               "after": None}
+        if found["answer"] != "none":
+            info = describe_model(before["model_uri"])
+            material = info["datasets"][0]["material"]
+            added = add_effect(material, found["answer"])
+            client.log_param(parent_id, "added_effect", found["answer"])
+            client.log_param(parent_id, "registry", added["registry"])
+            data = generate(material=material, profile=profile, seed=seed, progress=progress)
+            train_config, overrides = training_settings(profile, epochs, seed)
+            trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],
+                                       profile=profile, train_config=train_config, overrides=overrides,
+                                       progress=progress)
+            client.set_tag(parent_id, "lineage.train_after", trained["run_id"])
+            after = compare(model=trained["model_uri"], measurements=measurements, pushes=pushes, trials=trials,
+                            seed=seed, parent_run_id=parent_id)
+            client.set_tag(parent_id, "lineage.compare_after", after["run_id"])
+            fall = 1.0 - after["summary"]["rollout_chamfer"] / before["summary"]["rollout_chamfer"]
+            client.log_metric(parent_id, "after.rollout_chamfer", after["summary"]["rollout_chamfer"])
+            client.log_metric(parent_id, "error_fall", fall)
+            plot = _results(f"discover-{parent_id[:12]}.png")
+            _before_after_plot(before, after, found["answer"], plot)
+            client.log_artifact(parent_id, str(plot))
+            out.update({"added": added, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
+                        "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"]},
+                        "error_fall": fall, "plot": str(plot)})
+        else:
+            client.set_tag(parent_id, "outcome", "no declared effect explains the mismatch")
+        summary = _write_json(out, _results(f"discover-{parent_id[:12]}.json"))
+        client.log_artifact(parent_id, str(summary))
+        status = "FINISHED"
+    finally:
+        client.set_terminated(parent_id, status)
     return {**out, "run_id": parent_id, "seconds": round(time.perf_counter() - start, 3)}
 
 

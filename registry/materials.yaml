@@ -76,5 +76,6 @@ materials:
       cost: chamfer            # point sets without correspondence: Chamfer between outcomes
     profiles:
       tiny: {description: "tests: seconds", episodes: 4, pushes: 2}
+      small: {description: "discovery tests: a model that learns something in a minute", episodes: 16, pushes: 3}
       quick: {description: "demo: minutes", episodes: 200, pushes: 5}
       paper: {description: "the paper's scale", episodes: 1000, pushes: 5}

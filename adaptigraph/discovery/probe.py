@@ -178,9 +178,6 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
     names = list(material.effects) if candidates is None else candidates
     for n in names:
         material.check_effects({n: material.effects[n].default})
-    if len(material.properties) != 1:
-        raise NotImplementedError("the physics probe fits one property per object; this material declares "
-                                  f"{len(material.properties)}: {', '.join(material.properties)}")
     from sim.replay import Replays
 
     with Replays(material, config.workers) as replays:
@@ -188,38 +185,42 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
 
 
 def _probe(material, episodes, config, names, rep, progress) -> Probe:
-    prop, quantity = next(iter(material.properties.items()))
-    lo, hi, log = quantity.range[0], quantity.range[1], quantity.sampling == "log_uniform"
+    props = list(material.properties.items())
     fit_mask, held_mask = rep.masks()
     owner = rep.episode_of()
     say = progress or (lambda _msg: None)
 
-    def params(phi_unit: float, effects: dict[str, float] | None = None) -> dict[str, float]:
-        value = float(np.clip(from_unit(phi_unit, lo, hi, log), *quantity.bounds))
-        return material.physical_parameters({prop: value}, effects)
+    def params(phi_unit: np.ndarray, effects: dict[str, float] | None = None) -> dict[str, float]:
+        values = {name: float(np.clip(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"), *q.bounds))
+                  for (name, q), u in zip(props, phi_unit)}
+        return material.physical_parameters(values, effects)
 
     def per_object_fit(errors: list[np.ndarray], grid: np.ndarray) -> np.ndarray:
-        """[E] the refined φ of each object from its fit-push errors on the grid."""
+        """[E] the refined value of each object from its fit-push errors on the grid."""
         costs = np.array([[err[(owner == e) & fit_mask].mean() for e in range(len(episodes))] for err in errors])
         return np.array([_refine(grid, costs[:, e]) for e in range(len(episodes))])
 
-    # base: φ per object, every effect at its default
-    say(f"base: {prop} on {len(episodes)} object(s)")
+    # base: φ per object (one property after the other, the others held), every effect at its default
     grid = np.linspace(-config.extension, 1 + config.extension, config.property_grid)
-    finals_grid, errors_grid = rep.run([[params(g)] * len(episodes) for g in grid])
-    phi = per_object_fit(errors_grid, grid)
-    finals_base, (base,) = rep.run([[params(p) for p in phi]])
-    finals_base = finals_base[0]
-    # the property's signature: the outcome's change per unit φ around each object's fit
     step = grid[1] - grid[0]
-    upper = np.clip(np.searchsorted(grid, phi), 1, len(grid) - 1)
+    phi = np.full((len(episodes), len(props)), 0.5)
     offsets_ = np.concatenate([[0], np.cumsum([len(e.pushes) for e in episodes])])
-    sig = []
-    for e in range(len(episodes)):
-        for k in range(offsets_[e], offsets_[e + 1]):
-            if fit_mask[k]:
-                sig.append((finals_grid[upper[e]][k] - finals_grid[upper[e] - 1][k]).ravel() / step)
-    signatures = {prop: _unit(np.concatenate(sig))}
+    signatures = {}
+    for d, (prop, _) in enumerate(props):
+        say(f"base: {prop} on {len(episodes)} object(s)")
+        settings = []
+        for g in grid:
+            trial = phi.copy()
+            trial[:, d] = g
+            settings.append([params(row) for row in trial])
+        finals_grid, errors_grid = rep.run(settings)
+        phi[:, d] = per_object_fit(errors_grid, grid)
+        # the property's signature: the outcome's change per unit φ around each object's fit
+        upper = np.clip(np.searchsorted(grid, phi[:, d]), 1, len(grid) - 1)
+        sig = [(finals_grid[upper[e]][k] - finals_grid[upper[e] - 1][k]).ravel() / step
+               for e in range(len(episodes)) for k in range(offsets_[e], offsets_[e + 1]) if fit_mask[k]]
+        signatures[prop] = _unit(np.concatenate(sig))
+    _, (base,) = rep.run([[params(p) for p in phi]])
 
     results = []
     rng = np.random.default_rng(config.seed)
@@ -257,7 +258,8 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
         signatures[name] = _unit(np.concatenate([(finals[b][k] - finals[a][k]).ravel() / width
                                                  for k in np.flatnonzero(fit_mask)]))
     results.sort(key=lambda c: -c.gain)
-    properties = {e.name: {prop: float(from_unit(p, lo, hi, log))} for e, p in zip(episodes, phi)}
+    properties = {e.name: {name: float(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"))
+                           for (name, q), u in zip(props, row)} for e, row in zip(episodes, phi)}
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
                  (int(fit_mask.sum()), int(held_mask.sum())), config.confusable)
 

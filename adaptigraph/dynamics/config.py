@@ -127,6 +127,7 @@ VARIANTS = {
 # Training budget and model size per data profile: experiment files override these.
 PROFILES = {
     "tiny": (TrainConfig(epochs=1, batch_size=8), {"hidden": 16, "propagation_steps": 1, "mlp_layers": 1}),  # tests
+    "small": (TrainConfig(epochs=6), {"hidden": 24, "propagation_steps": 2, "mlp_layers": 1}),  # discovery tests
     "quick": (TrainConfig(epochs=8, threads=1), {}),  # ~10 min; two variants train side by side, a core each
     "paper": (TrainConfig(epochs=30, threads=1), {}),  # ~2 h per model, two side by side
 }

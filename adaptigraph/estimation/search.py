@@ -50,7 +50,8 @@ def make_sampler(config: SearchConfig, dims: int):
         return optuna.samplers.GPSampler(seed=config.seed, n_startup_trials=config.startup,
                                          deterministic_objective=True)
     if kind == "cmaes":
-        return optuna.samplers.CmaEsSampler(sigma0=0.2, seed=config.seed, n_startup_trials=0)
+        return optuna.samplers.CmaEsSampler(sigma0=0.2, seed=config.seed, n_startup_trials=0,
+                                            warn_independent_sampling=False)
     if kind == "tpe":
         return optuna.samplers.TPESampler(seed=config.seed, n_startup_trials=config.startup)
     if kind == "random":
@@ -90,6 +91,9 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
     if len(names) == 1 and config.startup:  # a regular grid covers one property better than random draws
         for value in np.linspace(low, high, min(config.startup, config.trials)):
             study.enqueue_trial({names[0]: float(value)})
+    elif config.startup and 3 ** len(names) <= min(config.startup, config.trials):  # corners, edges and centre
+        for point in np.stack(np.meshgrid(*[[0.0, 0.5, 1.0]] * len(names), indexing="ij"), -1).reshape(-1, len(names)):
+            study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
     trials: list[tuple[list[float], float]] = []
     while len(trials) < config.trials:
         asked = [study.ask() for _ in range(min(config.batch, config.trials - len(trials)))]

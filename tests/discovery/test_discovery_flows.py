@@ -101,3 +101,44 @@ def test_diagnose_names_the_hidden_tilt_and_answers_none_on_the_control(setup, c
     runs = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
                               filter_string="tags.stage = 'diagnose'")
     assert {r.data.params["answer"] for r in runs} >= {"table_tilt", "none"}
+
+
+def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_what_changed(setup, tmp_path,
+                                                                                          monkeypatch, capfd):
+    import shutil
+
+    from adaptigraph.dynamics.io import load_model
+    from registry import DEFAULT_PATH, load_registry
+    from tasks.tracking import resolve_model
+
+    model, files = setup
+    registry = tmp_path / "registry.yaml"
+    shutil.copyfile(DEFAULT_PATH, registry)
+    monkeypatch.setenv("ADAPTIGRAPH_REGISTRY", str(registry))  # the edit lands here, not in the shared test home
+    argv = ["discover", "--model", model["model_uri"], "--measurements", str(files["tilted"]), "--pushes", "1",
+            "--trials", "4", "--workers", "2", "--null-objects", "3", "--profile", "tiny"]
+    code, out = run_json(capfd, argv)
+    assert code == 0, out
+    assert out["answer"] == "table_tilt"
+    assert list(load_registry(registry).materials["rope"].properties) == ["stiffness", "table_tilt"]
+    retrained, _ = load_model(resolve_model(out["after"]["model_uri"]))
+    assert retrained.config.materials[0].properties == ("stiffness", "table_tilt")
+    assert out["after"]["pushes"] == out["before"]["pushes"] == 4
+    client = mlflow.MlflowClient()
+    parent = client.get_run(out["run_id"])
+    assert parent.info.status == "FINISHED" and parent.data.params["added_effect"] == "table_tilt"
+    lineage = {k: v for k, v in parent.data.tags.items() if k.startswith("lineage.")}
+    assert set(lineage) == {"lineage.compare_before", "lineage.diagnose", "lineage.train_after",
+                            "lineage.compare_after"}
+    diagnosed = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
+                                   filter_string="tags.stage = 'diagnose' and params.answer = 'table_tilt'")
+    assert lineage["lineage.diagnose"] in {r.info.run_id for r in diagnosed}  # the earlier diagnosis, cached
+    assert client.get_run(lineage["lineage.compare_after"]).data.tags["mlflow.parentRunId"] == out["run_id"]
+    assert {"before.rollout_chamfer", "after.rollout_chamfer", "error_fall"} <= set(parent.data.metrics)
+    # the loop again, from the retrained model: tilt is a property now, nothing else is missing, and the
+    # comparison of that model with these measurements is the one already made (a cache hit, no new run)
+    argv[argv.index("--model") + 1] = out["after"]["model_uri"]
+    code, again = run_json(capfd, argv)
+    assert code == 0 and again["answer"] == "none" and again["after"] is None, again["ranking"]
+    assert "table_tilt" not in {r["effect"] for r in again["ranking"]}
+    assert client.get_run(again["run_id"]).data.tags["lineage.compare_before"] == lineage["lineage.compare_after"]

@@ -1,0 +1,131 @@
+"""Benchmark: the discovery protocol (../shared/notes/discovery.md) on a material's declared effects.
+
+    python bench/bench_discovery.py [--material rope] [--seeds 5] [--episodes 2] [--pushes 3] [--tool-speed V]
+
+For every declared effect at two amplitudes (near the end of its range, and a small step from its
+default), for every seed, hidden-effect measurements are simulated and diagnosed against one simulated
+null; controls (no hidden effect) and an effect that is not on the list (2 mm sensor noise) are
+diagnosed the same way. Prints the confusion matrix, top-1/top-2 accuracy per amplitude, the false-alarm
+rate on controls, the recovered effect values against the truth, and the wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from adaptigraph.discovery.measurements import write_measurements
+from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe
+from adaptigraph.episodes import EpisodeReader
+from registry import Profile, get_material
+from sim.dataset import simulate_episodes
+
+NULL_SEED = 1_000_003  # as the diagnose flow's null
+
+
+def amplitudes(effect) -> dict[str, float]:
+    """large: 90% of the way from the default to the farther end of the range; small: 30% of that step."""
+    lo, hi = effect.range
+    far = hi if hi - effect.default >= effect.default - lo else lo
+    return {"large": effect.default + 0.9 * (far - effect.default), "small": effect.default + 0.3 * (far - effect.default)}
+
+
+def noisy(episodes, sigma: float, seed: int):
+    rng = np.random.default_rng(seed)
+    out = []
+    for e in episodes:
+        pushes = tuple(dataclasses.replace(p, object=(p.object + rng.normal(scale=sigma, size=p.object.shape))
+                                           .astype(np.float32)) for p in e.pushes)
+        out.append(dataclasses.replace(e, pushes=pushes))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--material", default="rope")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--episodes", type=int, default=2, help="objects per measurement file")
+    parser.add_argument("--pushes", type=int, default=3)
+    parser.add_argument("--null-objects", type=int, default=6)
+    parser.add_argument("--tool-speed", type=float, help="m/s of the measured pushes (and the null's)")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    material = get_material(args.material)
+    if args.tool_speed:
+        material = material.model_copy(update={"interaction": material.interaction.model_copy(
+            update={"tool_speed": args.tool_speed})})
+    config = ProbeConfig(workers=args.workers)
+    started = time.perf_counter()
+    null_episodes = list(simulate_episodes(material, Profile(episodes=args.null_objects, pushes=args.pushes),
+                                           NULL_SEED, args.workers))
+    null = probe(material, null_episodes, config)
+    print(f"null: {args.null_objects} objects x {args.pushes} pushes, base replay error {null.base_error * 1e3:.2f} mm, "
+          f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
+    cases = [("none", "control", None, s) for s in range(args.seeds)]
+    cases += [(name, amp, value, s) for name, e in material.effects.items()
+              for amp, value in amplitudes(e).items() for s in range(args.seeds)]
+    cases += [("unlisted: sensor noise 2 mm", "unlisted", None, s) for s in range(args.seeds)]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (truth, amp, value, seed) in enumerate(cases):
+            effects = {truth: value} if value is not None else {}
+            path = Path(tmp) / f"case{k}.h5"
+            write_measurements(material, effects, args.episodes, args.pushes, 5000 + 37 * k + seed, path,
+                               workers=args.workers, tool_speed=args.tool_speed, progress=False)
+            with EpisodeReader(path) as reader:
+                episodes = list(reader)
+            if amp == "unlisted":
+                episodes = noisy(episodes, 0.002, seed)
+            result = diagnose(material, episodes, null, config)
+            ranked = [c.effect for c in result.probe.candidates]
+            fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
+            rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
+                         "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions]})
+            print(f"[{k + 1}/{len(cases)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
+                  f"{result.answer}; ranking {', '.join(ranked)}; fitted {fitted:.3g} "
+                  f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
+    names = list(material.effects)
+    print(f"\n{material.name}: {args.episodes} objects x {args.pushes} pushes per file, {args.seeds} seeds, tool speed "
+          f"{material.interaction.tool_speed} m/s; {time.perf_counter() - started:.0f} s in all")
+    print("\nconfusion (rows: hidden effect and amplitude; columns: answer)")
+    print(f"{'':28s}" + "".join(f"{n[:12]:>13s}" for n in [*names, "none"]))
+    for (truth, amp), group in _groups(rows).items():
+        count = Counter(r["answer"] for r in group)
+        print(f"{truth[:18] + ' ' + amp:28s}" + "".join(f"{count.get(n, 0):13d}" for n in [*names, "none"]))
+    print("\nper amplitude: top-1 (answer right), top-2 (truth ranked in the first two), value within 25%")
+    for amp in ("large", "small"):
+        group = [r for r in rows if r["amplitude"] == amp]
+        top1 = np.mean([r["answer"] == r["truth"] for r in group])
+        top2 = np.mean([r["truth"] in r["ranked"][:2] for r in group])
+        within = np.mean([abs(r["fitted"] - r["value"]) <= 0.25 * abs(r["value"]) for r in group if r["answer"] == r["truth"]]
+                         or [np.nan])
+        print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}")
+        for name in names:
+            sub = [r for r in group if r["truth"] == name]
+            print(f"    {name:15s} top-1 {np.mean([r['answer'] == name for r in sub]):.0%}, named values "
+                  f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})")
+    controls = [r for r in rows if r["amplitude"] == "control"]
+    unlisted = [r for r in rows if r["amplitude"] == "unlisted"]
+    print(f"\nfalse alarms on controls: {np.mean([r['answer'] != 'none' for r in controls]):.0%} of {len(controls)}")
+    print(f"unlisted effect answered none: {np.mean([r['answer'] == 'none' for r in unlisted]):.0%} of {len(unlisted)}")
+    pairs = Counter(p for r in rows for p in r["confusions"])
+    print("pairs these data cannot tell apart (|cos| > 0.9, cases): "
+          + ", ".join(f"{a}~{b} ({n})" for (a, b), n in pairs.most_common()))
+
+
+def _groups(rows):
+    out = defaultdict(list)
+    for r in rows:
+        out[(r["truth"], r["amplitude"])].append(r)
+    return out
+
+
+if __name__ == "__main__":
+    main()
