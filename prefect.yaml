@@ -44,3 +44,20 @@ deployments:
       profile: quick
     work_pool:
       name: adaptigraph
+  - name: compare
+    description: A model against measurements (pass model= and measurements=), its own test data as the null.
+    entrypoint: flows/discovery.py:compare
+    work_pool:
+      name: adaptigraph
+  - name: diagnose
+    description: Compare, then rank the material's declared effects by how much of the mismatch each explains.
+    entrypoint: flows/discovery.py:diagnose
+    work_pool:
+      name: adaptigraph
+  - name: discover
+    description: compare -> diagnose -> add the effect -> regenerate, retrain -> compare, one MLflow parent run.
+    entrypoint: flows/discovery.py:discover
+    parameters:
+      profile: quick
+    work_pool:
+      name: adaptigraph

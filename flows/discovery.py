@@ -153,6 +153,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             client.log_param(parent_id, "registry", added["registry"])
             data = generate(material=material, profile=profile, seed=seed, progress=progress)
             train_config, overrides = training_settings(profile, epochs, seed)
+            train_config["threads"] = os.cpu_count() or 1  # one model trains here, not two side by side
             trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],
                                        profile=profile, train_config=train_config, overrides=overrides,
                                        progress=progress)

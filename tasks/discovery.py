@@ -53,6 +53,16 @@ def _episodes(path: str, names: set[str] | None = None, limit: int | None = None
     return material, out
 
 
+def _check_tool(material, episodes, path: str) -> None:
+    """Measurements made with another tool than the material's (what the model and the simulator know)."""
+    from adaptigraph.dynamics.config import ModelInputError
+
+    for e in episodes:
+        if e.tool != material.tool.kind:
+            raise ModelInputError(f"{path}: episode {e.name!r} was recorded with a {e.tool!r}; {material.name} is "
+                                  f"declared with a {material.tool.kind!r} (registry), so it cannot be compared")
+
+
 def _test_objects(dataset: dict, train_config: dict, count: int) -> list[str]:
     from adaptigraph.dynamics.pipeline import splits, train_config_from
 
@@ -101,6 +111,7 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
     model, _ = load_model(resolve_model(model_uri))
     material, episodes = _episodes(measurements["path"])
     model.config.material(material)  # another material than the model knows: a clear error
+    _check_tool(get_material(material), episodes, measurements["path"])
     comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
                                   get_material(material).estimation.cost)
     null_comparison_ = load_comparison(null["path"])
@@ -169,6 +180,7 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
         from registry import RegistryError
 
         raise RegistryError(f"{measurements['path']}: measurements of {file_material!r}, not {material.name!r}")
+    _check_tool(material, episodes, measurements["path"])
     null_probe_ = probe_from_dict(json.loads(Path(null["path"]).read_text()))
     result = diagnose(material, episodes, null_probe_, ProbeConfig(**probe_config, workers=workers))
     name = Path(measurements["path"]).name

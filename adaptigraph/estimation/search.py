@@ -20,7 +20,8 @@ EDGE = 0.02  # an estimate within this (normalized) distance of the domain's edg
 class SearchConfig:
     trials: int = 50  # objective evaluations (the original: 50 calls)
     batch: int = 10  # candidates asked, evaluated in one rollout, then told together
-    startup: int = 20  # space-filling trials (a grid, for one property) before the GP (the original: 20 of 50)
+    startup: int = 29  # space-filling trials before the GP (the original: 20 of 50); for one property the belief
+    # grid itself, so its evaluations serve both the search and the belief
     extension: float = 0.2  # search [-e, 1 + e] in normalized units: objects beyond the training range
     sampler: str = "auto"  # auto (GP for 1-D, CMA-ES otherwise) | gp | cmaes | tpe | random
     seed: int = 0
@@ -95,15 +96,27 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
         for point in np.stack(np.meshgrid(*[[0.0, 0.5, 1.0]] * len(names), indexing="ij"), -1).reshape(-1, len(names)):
             study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
     trials: list[tuple[list[float], float]] = []
+    seen: dict[tuple, np.ndarray] = {}  # per-push costs of every evaluated candidate: the belief grid reuses them
+
+    def remembered(candidates: np.ndarray) -> np.ndarray:
+        keys = [tuple(np.round(c, 12)) for c in candidates]
+        todo = [i for i, k in enumerate(keys) if k not in seen]
+        if todo:
+            for i, row in zip(todo, per_push(candidates[todo])):
+                seen[keys[i]] = row
+        return np.stack([seen[k] for k in keys])
+
     while len(trials) < config.trials:
-        asked = [study.ask() for _ in range(min(config.batch, config.trials - len(trials)))]
+        # for one property the first batch is the whole startup grid: one batched rollout evaluates it
+        size = config.startup if not trials and len(names) == 1 and config.startup else config.batch
+        asked = [study.ask() for _ in range(min(size, config.trials - len(trials)))]
         candidates = np.array([[t.suggest_float(n, low, high) for n in names] for t in asked])
-        costs = per_push(candidates).mean(axis=1)
+        costs = remembered(candidates).mean(axis=1)
         for trial, x, c in zip(asked, candidates, costs):
             study.tell(trial, float(c))
             trials.append((x.tolist(), float(c)))
     best = min(trials, key=lambda t: t[1])
-    mean, std, grid, landscape = belief(per_push, len(names), config)
+    mean, std, grid, landscape = belief(remembered, len(names), config)
     phi = np.asarray(best[0])
     return Estimate(phi=phi, cost=best[1], mean=mean, std=std,
                     outside_training_range=bool(np.any((phi < 0) | (phi > 1))),

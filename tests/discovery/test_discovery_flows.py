@@ -142,3 +142,19 @@ def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_wha
     assert code == 0 and again["answer"] == "none" and again["after"] is None, again["ranking"]
     assert "table_tilt" not in {r["effect"] for r in again["ranking"]}
     assert client.get_run(again["run_id"]).data.tags["lineage.compare_before"] == lineage["lineage.compare_after"]
+
+
+def test_compare_rejects_measurements_made_with_another_tool(setup, tmp_path, capfd):
+    import dataclasses
+
+    from adaptigraph.episodes import EpisodeReader, EpisodeWriter
+
+    model, files = setup
+    board = tmp_path / "board.h5"
+    with EpisodeReader(files["tilted"]) as reader, EpisodeWriter(board, "rope", "measured/x") as writer:
+        for episode in reader:
+            writer.write(dataclasses.replace(episode, tool="board"))
+    code = main(["compare", "--model", model["model_uri"], "--measurements", str(board), "--pushes", "1",
+                 "--trials", "4"])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and "'board'" in err[-1] and "'stick'" in err[-1]

@@ -1,0 +1,72 @@
+"""Benchmark: the whole discover loop at a profile, against an oracle trained with the hidden effect known.
+
+    python bench/bench_discover_loop.py --model REF [--effect table_tilt=0.3] [--profile quick] [--episodes 8]
+
+Simulates measurements with the hidden effect, runs `discover` (compare -> diagnose -> add -> regenerate,
+retrain -> compare) with the registry edit going to a temporary copy, trains the oracle (the same
+variant and budget on data with the effect fixed at its true value) and compares it with the same
+measurements. Prints the answer, the measurement rollout Chamfer before / after / oracle, the share of
+the gap to the oracle that adding the effect closed (target >= 50%), and the loop's wall time (target
+<= 20 min at quick).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True)
+    parser.add_argument("--effect", default="table_tilt=0.3")
+    parser.add_argument("--profile", default="quick")
+    parser.add_argument("--episodes", type=int, default=8)
+    parser.add_argument("--pushes", type=int, default=5)
+    parser.add_argument("--estimate-pushes", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=424242)
+    args = parser.parse_args()
+    from adaptigraph.settings import configure_environment
+
+    configure_environment()
+    from adaptigraph.discovery.measurements import parse_effect, write_measurements
+    from flows.discovery import compare, discover
+    from flows.generate import generate
+    from flows.models import dataset_ref, training_settings
+    from registry import DEFAULT_PATH, get_material
+    from tasks.models import train_model
+
+    rope = get_material("rope")
+    effects = parse_effect(args.effect, rope)
+    tmp = tempfile.mkdtemp(prefix="bench-discover-")
+    measurements = os.path.join(tmp, "hidden.h5")
+    write_measurements(rope, effects, args.episodes, args.pushes, args.seed, measurements, workers=os.cpu_count() or 1)
+    started = time.perf_counter()
+    registry = os.path.join(tmp, "registry.yaml")
+    shutil.copyfile(DEFAULT_PATH, registry)
+    os.environ["ADAPTIGRAPH_REGISTRY"] = registry
+    loop = discover(model=args.model, measurements=measurements, profile=args.profile, pushes=args.estimate_pushes)
+    loop_seconds = time.perf_counter() - started
+    os.environ.pop("ADAPTIGRAPH_REGISTRY")
+    data = generate(material="rope", profile=args.profile, effects=effects)
+    config, overrides = training_settings(args.profile, None, 0)
+    config["threads"] = os.cpu_count() or 1
+    oracle = train_model(datasets=[dataset_ref(data)], variant="ours", profile=args.profile, train_config=config,
+                         overrides=overrides)
+    oracle_error = compare(model=oracle["model_uri"], measurements=measurements,
+                           pushes=args.estimate_pushes)["summary"]["rollout_chamfer"]
+    before = loop["before"]["rollout_chamfer"]
+    after = loop["after"]["rollout_chamfer"] if loop["after"] else float("nan")
+    print(f"hidden {effects}; answer {loop['answer']}; ranking "
+          + ", ".join(f"{r['effect']} {r['score']:+.3f}" for r in loop["ranking"]))
+    print(f"measurement rollout Chamfer: before {before * 1e3:.1f} mm, after adding {after * 1e3:.1f} mm, "
+          f"oracle {oracle_error * 1e3:.1f} mm; gap closed {(before - after) / (before - oracle_error):.0%} "
+          f"(target >= 50%)")
+    print(f"discover loop: {loop_seconds / 60:.1f} min (target <= 20 min at quick); MLflow parent run {loop['run_id']}")
+
+
+if __name__ == "__main__":
+    main()
