@@ -277,10 +277,18 @@ def calibrate(result: Probe, null: Probe, quantile: float = 0.99) -> Probe:
     return result
 
 
-def answer(result: Probe) -> str:
-    """The best candidate clearing its null, or "none"."""
+def absorbed(result: Probe, properties) -> set[str]:
+    """Candidates these data cannot tell from a fitted property (|cos| of signatures above the limit):
+    the property's fit already takes up whatever they would explain, so a gain of theirs is noise."""
+    return {b if a in properties else a for a, b, _ in result.confused_pairs()
+            if (a in properties) != (b in properties)}
+
+
+def answer(result: Probe, properties=()) -> str:
+    """The best candidate clearing its null and not confounded with a property, or "none"."""
+    skip = absorbed(result, set(properties))
     for c in result.candidates:
-        if c.clears_null:
+        if c.clears_null and c.effect not in skip:
             return c.effect
     return "none"
 
@@ -307,7 +315,7 @@ def diagnose(material: Material, episodes: list[Episode], null: Probe, config: P
         hints = [f"{n}: {material.effects[n].separated_by}" for n in (a, b)
                  if n in material.effects and material.effects[n].separated_by]
         confusions.append({"a": a, "b": b, "cos": cos, "separate_by": "; ".join(hints) or "no declared interaction"})
-    return Diagnosis(answer(result), result, confusions)
+    return Diagnosis(answer(result, material.properties), result, confusions)
 
 
 def probe_to_dict(p: Probe) -> dict:
