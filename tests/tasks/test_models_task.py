@@ -31,7 +31,9 @@ def test_registered_model_rebuilds_by_version_and_alias(trained):
     local, _ = load_model(trained["path"])
     for a, b in zip(by_version.state_dict().values(), local.state_dict().values()):
         assert torch.equal(a, b)
-    assert extra["run_id"] == mlflow.get_run(extra["run_id"]).info.run_id and by_alias.config == by_version.config
+    newest = MlflowClient().get_model_version_by_alias("adaptigraph-rope-ours", "newest").version  # other tests
+    pointed, _ = load_model(resolve_model(f"models:/adaptigraph-rope-ours/{newest}"))  # may register newer ones
+    assert extra["run_id"] == mlflow.get_run(extra["run_id"]).info.run_id and by_alias.config == pointed.config
     with pytest.raises(ModelReferenceError, match="cannot be resolved"):
         resolve_model("models:/adaptigraph-rope-ours/999")
 
