@@ -145,17 +145,24 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
     return {"methods": result["methods"], "gaps": result["gaps"], "run_id": result["run_id"], "plot": result["plot"]}
 
 
-def cmd_estimate(args: argparse.Namespace) -> dict:
+def _check_model_and_file(model_ref: str, measurements: str):
+    """Fail fast, before Prefect starts: the model resolves, the file follows the spec, materials match."""
     from adaptigraph.dynamics.io import load_model
     from adaptigraph.episodes import validate_file
     from tasks.tracking import resolve_model
 
+    model, _ = load_model(resolve_model(model_ref))
+    material = validate_file(measurements)["material"]
+    model.config.material(material)
+    return model, material
+
+
+def cmd_estimate(args: argparse.Namespace) -> dict:
     if args.pushes is not None and args.pushes < 1:
         raise UsageError(f"--pushes {args.pushes}: must be at least 1")
     if args.trials is not None and args.trials < 2:
         raise UsageError(f"--trials {args.trials}: must be at least 2")
-    model, _ = load_model(resolve_model(args.model))  # fail fast, before Prefect starts
-    model.config.material(validate_file(args.measurements)["material"])
+    _check_model_and_file(args.model, args.measurements)
     from flows.estimation import estimate
 
     result = estimate(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
@@ -196,23 +203,15 @@ def cmd_demo(args: argparse.Namespace) -> dict:
             "estimate": {"estimates": estimates, "run_id": result["estimate"]["run_id"]}}
 
 
-def _check_model_and_file(model_ref: str, measurements: str):
-    """Fail fast, before Prefect starts: the model resolves, the file follows the spec, materials match."""
-    from adaptigraph.dynamics.io import load_model
-    from adaptigraph.episodes import validate_file
-    from tasks.tracking import resolve_model
-
-    model, _ = load_model(resolve_model(model_ref))
-    material = validate_file(measurements)["material"]
-    model.config.material(material)
-    return model, material
-
-
-def _pushes_and_trials(args: argparse.Namespace) -> None:
+def _check_measured(args: argparse.Namespace) -> None:
+    """The arguments of compare/diagnose/discover, checked before Prefect starts."""
     if args.pushes < 1:
         raise UsageError(f"--pushes {args.pushes}: must be at least 1")
     if args.trials < 2:
         raise UsageError(f"--trials {args.trials}: must be at least 2")
+    if getattr(args, "null_objects", 2) < 2:
+        raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
+    _check_model_and_file(args.model, args.measurements)
 
 
 def cmd_measure(args: argparse.Namespace) -> dict:
@@ -235,8 +234,7 @@ def cmd_measure(args: argparse.Namespace) -> dict:
 
 
 def cmd_compare(args: argparse.Namespace) -> dict:
-    _pushes_and_trials(args)
-    _check_model_and_file(args.model, args.measurements)
+    _check_measured(args)
     from flows.discovery import compare
 
     r = compare(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
@@ -252,12 +250,9 @@ def cmd_compare(args: argparse.Namespace) -> dict:
 
 
 def cmd_diagnose(args: argparse.Namespace) -> dict:
-    _pushes_and_trials(args)
-    _check_model_and_file(args.model, args.measurements)
+    _check_measured(args)
     from flows.discovery import diagnose
 
-    if args.null_objects < 2:
-        raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
     r = diagnose(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
                  seed=args.seed, workers=args.workers, null_objects=args.null_objects)
     print("missing effect: " + (r["answer"] if r["answer"] != "none" else "none of the declared effects explains it"),
@@ -285,12 +280,9 @@ def cmd_add_effect(args: argparse.Namespace) -> dict:
 
 
 def cmd_discover(args: argparse.Namespace) -> dict:
-    _pushes_and_trials(args)
-    _check_model_and_file(args.model, args.measurements)
+    _check_measured(args)
     from flows.discovery import discover
 
-    if args.null_objects < 2:
-        raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
     r = discover(model=args.model, measurements=args.measurements, profile=args.profile, pushes=args.pushes,
                  trials=args.trials, seed=args.seed, epochs=args.epochs, workers=args.workers,
                  null_objects=args.null_objects)

@@ -1,6 +1,6 @@
 """Benchmark: the whole discover loop at a profile, against an oracle trained with the hidden effect known.
 
-    python bench/bench_discover_loop.py --model REF [--effect table_tilt=0.3] [--profile quick] [--episodes 8]
+    python bench/bench_discover_loop.py --model REF --effect NAME=VALUE [--profile quick] [--episodes 8]
 
 Simulates measurements with the hidden effect, runs `discover` (compare -> diagnose -> add -> regenerate,
 retrain -> compare) with the registry edit going to a temporary copy, trains the oracle (the same
@@ -22,7 +22,7 @@ import time
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True)
-    parser.add_argument("--effect", default="table_tilt=0.3")
+    parser.add_argument("--effect", required=True, help="the hidden effect, NAME=VALUE (a declared effect)")
     parser.add_argument("--profile", default="quick")
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--pushes", type=int, default=5)
@@ -39,11 +39,13 @@ def main() -> None:
     from registry import DEFAULT_PATH, get_material
     from tasks.models import train_model
 
-    rope = get_material("rope")
-    effects = parse_effect(args.effect, rope)
+    from flows.models import describe_model
+
+    material = get_material(describe_model(args.model)["datasets"][0]["material"])
+    effects = parse_effect(args.effect, material)
     tmp = tempfile.mkdtemp(prefix="bench-discover-")
     measurements = os.path.join(tmp, "hidden.h5")
-    write_measurements(rope, effects, args.episodes, args.pushes, args.seed, measurements, workers=os.cpu_count() or 1)
+    write_measurements(material, effects, args.episodes, args.pushes, args.seed, measurements, workers=os.cpu_count() or 1)
     started = time.perf_counter()
     registry = os.path.join(tmp, "registry.yaml")
     shutil.copyfile(DEFAULT_PATH, registry)
@@ -51,7 +53,7 @@ def main() -> None:
     loop = discover(model=args.model, measurements=measurements, profile=args.profile, pushes=args.estimate_pushes)
     loop_seconds = time.perf_counter() - started
     os.environ.pop("ADAPTIGRAPH_REGISTRY")
-    data = generate(material="rope", profile=args.profile, effects=effects)
+    data = generate(material=material.name, profile=args.profile, effects=effects)
     config, overrides = training_settings(args.profile, None, 0)
     config["threads"] = os.cpu_count() or 1
     oracle = train_model(datasets=[dataset_ref(data)], variant="ours", profile=args.profile, train_config=config,

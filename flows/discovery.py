@@ -123,9 +123,8 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
     from flows.common import cached_call
     from flows.generate import generate
     from flows.models import dataset_ref
-    from tasks.discovery import _results, _write_json
     from tasks.models import train_model
-    from tasks.tracking import experiment_id, model_ok
+    from tasks.tracking import experiment_id, model_ok, results_file, write_json
 
     start = time.perf_counter()
     name = Path(measurements).name
@@ -164,7 +163,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             fall = 1.0 - after["summary"]["rollout_chamfer"] / before["summary"]["rollout_chamfer"]
             client.log_metric(parent_id, "after.rollout_chamfer", after["summary"]["rollout_chamfer"])
             client.log_metric(parent_id, "error_fall", fall)
-            plot = _results(f"discover-{parent_id[:12]}.png")
+            plot = results_file(f"discover-{parent_id[:12]}.png")
             _before_after_plot(before, after, found["answer"], plot)
             client.log_artifact(parent_id, str(plot))
             out.update({"added": added, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
@@ -172,7 +171,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
                         "error_fall": fall, "plot": str(plot)})
         else:
             client.set_tag(parent_id, "outcome", "no declared effect explains the mismatch")
-        summary = _write_json(out, _results(f"discover-{parent_id[:12]}.json"))
+        summary = write_json(out, results_file(f"discover-{parent_id[:12]}.json"))
         client.log_artifact(parent_id, str(summary))
         status = "FINISHED"
     finally:

@@ -29,7 +29,7 @@ def promote_effect(source: str | Path, target: str | Path, material: str, effect
     yaml = YAML()  # round-trip: comments and order survive
     yaml.width, yaml.preserve_quotes = 110, True
     source, target = Path(source), Path(target)
-    data = yaml.load(source.read_text())
+    data = yaml.load(source.read_text())  # ruamel's round-trip loader builds no Python objects from tags
     materials = data.get("materials") or {}
     if material not in materials:
         raise RegistryError(f"registry {source}: unknown material {material!r} (declared: {', '.join(materials)})")

@@ -8,35 +8,27 @@ data) are tasks of their own, so a new measurement file reuses them.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import mlflow
 from prefect import task
 
 from adaptigraph.hashing import file_sha256, value_sha256
-from adaptigraph.settings import project_home
 from tasks.caching import code_digest, code_policy
-from tasks.tracking import experiment_id, flat, log_json, resolve_model
+from tasks.tracking import (
+    experiment_id,
+    flat,
+    log_json,
+    resolve_model,
+    results_file,
+    write_json,
+)
 
 COMPARE_CODE = ("adaptigraph.discovery", "adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes",
                 "adaptigraph.metrics")
 PROBE_CODE = ("adaptigraph.discovery", "sim", "registry", "adaptigraph.episodes", "adaptigraph.metrics")
 NULL_PROBE_OBJECTS = 6  # simulated objects without a hidden effect the physics null is measured on
 NULL_PROBE_SEED = 1_000_003  # their seed: far from the seeds of data sets and measurements
-
-
-def _results(name: str) -> Path:
-    folder = project_home() / "results"
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder / name
-
-
-def _write_json(obj, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=float))
-    os.replace(tmp, path)
-    return path
 
 
 def _episodes(path: str, names: set[str] | None = None, limit: int | None = None):
@@ -83,7 +75,7 @@ def null_comparison(model_uri: str, model_sha256: str, dataset: dict, train_conf
     comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
                                   get_material(material).estimation.cost)
     key = value_sha256([model_sha256, dataset["sha256"], count, pushes, search, code_digest(*COMPARE_CODE)])[:16]
-    path = _results(f"null-comparison-{key}.npz")
+    path = results_file(f"null-comparison-{key}.npz")
     save_comparison(comparison, path)
     return {"path": str(path), "sha256": file_sha256(path), "summary": comparison.summary(None)}
 
@@ -129,12 +121,12 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
                             "flagged_groups": sum(g.flagged for g in groups)})
         for i, p in enumerate(comparison.pushes):
             mlflow.log_metric("push_rollout_chamfer", p.final_chamfer, step=i)
-        report = compare_report(_results(f"compare-{run.info.run_id[:12]}.html"),
+        report = compare_report(results_file(f"compare-{run.info.run_id[:12]}.html"),
                                 f"{material}: model vs {name}", comparison, null_comparison_, groups, notes)
         result = {"summary": summary, "null_summary": null_summary, "estimates": comparison.estimates,
                   "pushes": [p.__dict__ for p in comparison.pushes], "atlas": [g.as_dict() for g in groups],
                   "correspondence": comparison.correspondence, "notes": notes}
-        results = _write_json(result, _results(f"compare-{run.info.run_id[:12]}.json"))
+        results = write_json(result, results_file(f"compare-{run.info.run_id[:12]}.json"))
         mlflow.log_artifact(str(report))
         log_json(result, "comparison.json")
     flagged = [f"{g.stratum}: {g.label}" for g in groups if g.flagged]
@@ -157,7 +149,7 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
     episodes = list(simulate_episodes(material, profile, seed, workers))
     result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
     key = value_sha256([material_json, objects, pushes, seed, probe_config, code_digest(*PROBE_CODE)])[:16]
-    path = _write_json(probe_to_dict(result), _results(f"null-probe-{key}.json"))
+    path = write_json(probe_to_dict(result), results_file(f"null-probe-{key}.json"))
     return {"path": str(path), "sha256": file_sha256(path)}
 
 
@@ -168,7 +160,7 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
                           model_view: dict | None = None, parent_run_id: str | None = None) -> dict:
     """Rank the material's declared effects by how much of the measurements' mismatch each explains.
 
-    Returns {answer, ranking, confusions, report, results, run_id, simulations}.
+    Returns {answer, ranking, confusions, report, results, run_id}.
     """
     from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe_from_dict
     from adaptigraph.discovery.report import diagnosis_report
@@ -192,12 +184,12 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
         mlflow.log_metric("base_replay_error", result.probe.base_error)
         notes = [f"Objects' {', '.join(material.properties)} fitted per object in the simulator: "
                  + "; ".join(f"{k}: {v}" for k, v in list(result.probe.properties.items())[:10])]
-        report = diagnosis_report(_results(f"diagnose-{run.info.run_id[:12]}.html"), f"{material.name}: which effect "
+        report = diagnosis_report(results_file(f"diagnose-{run.info.run_id[:12]}.html"), f"{material.name}: which effect "
                                   f"is missing in {name}", result.answer, result.probe, result.confusions, model_view,
                                   notes)
         payload = {"answer": result.answer, "ranking": result.ranking(), "confusions": result.confusions,
                    "base_error": result.probe.base_error, "properties": result.probe.properties}
-        results = _write_json(payload, _results(f"diagnose-{run.info.run_id[:12]}.json"))
+        results = write_json(payload, results_file(f"diagnose-{run.info.run_id[:12]}.json"))
         mlflow.log_artifact(str(report))
         log_json(payload, "diagnosis.json")
     return {**payload, "report": str(report), "results": str(results), "run_id": run.info.run_id}

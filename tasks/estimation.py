@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import tempfile
 from pathlib import Path
@@ -14,7 +13,14 @@ from prefect import task
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
 from tasks.caching import code_digest, code_policy
-from tasks.tracking import experiment_id, flat, log_json, resolve_model
+from tasks.tracking import (
+    experiment_id,
+    flat,
+    log_json,
+    resolve_model,
+    results_file,
+    write_json,
+)
 
 ESTIMATION_CODE = ("adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes", "adaptigraph.metrics")
 
@@ -68,11 +74,7 @@ def estimate_properties(model_uri: str, model_sha256: str, measurements: dict, p
             _log_episode(adaptation, names, run.info.run_id)
         log_json(estimates, "estimates.json")
     key = value_sha256([model_uri, model_sha256, measurements, pushes, search_config, code_digest(*ESTIMATION_CODE)])
-    out = project_home() / "results" / f"estimates-{key[:16]}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(estimates, indent=1, sort_keys=True))
-    os.replace(tmp, out)
+    out = write_json(estimates, results_file(f"estimates-{key[:16]}.json"))
     return {"run_id": run.info.run_id, "results": str(out), "estimates": estimates}
 
 

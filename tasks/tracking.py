@@ -46,6 +46,21 @@ def log_json(obj, name: str) -> None:
         mlflow.log_artifact(str(path))
 
 
+def results_file(name: str) -> Path:
+    """A path in the project's results folder (created)."""
+    folder = project_home() / "results"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / name
+
+
+def write_json(obj, path: Path) -> Path:
+    """Write `obj` as JSON atomically (temporary file, then rename)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=float))
+    os.replace(tmp, path)
+    return path
+
+
 def register(run_id: str, artifact_path: str, name: str, tags: dict[str, str], alias: str = "newest") -> str:
     """Register the run's artifact folder as a new version of `name`; returns `models:/NAME/VERSION`."""
     client = MlflowClient()

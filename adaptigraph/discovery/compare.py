@@ -136,29 +136,17 @@ def one_step_residuals(model: LearnedSimulator, pushes: list[StepPush], phis: di
 
 
 def compare_episodes(model: LearnedSimulator, episodes: list[Episode], material: str, estimate_pushes: int,
-                     search: SearchConfig, cost: str = "chamfer", known_phi: bool = False) -> Comparison:
-    """Adapt φ on each episode's first `estimate_pushes` pushes and predict every push with it.
-
-    Args:
-        known_phi: use each episode's true properties instead of estimating (the model's ceiling).
-    """
+                     search: SearchConfig, cost: str = "chamfer") -> Comparison:
+    """Adapt φ on each episode's first `estimate_pushes` pushes and predict every push with it."""
     info = model.config.material(material)
     estimates, step_pushes, phis, roles, actions = {}, [], {}, [], []
     for episode in episodes:
-        if known_phi:
-            from adaptigraph.dynamics.learned import normalize_phi
-
-            unit = normalize_phi(info.scales, [episode.properties[p] for p in info.properties])
-            estimates[episode.name] = {"phi": {p: episode.properties[p] for p in info.properties}, "known": True}
-        else:
-            adaptation = adapt(model, episode, material, estimate_pushes, search, cost)
-            unit = adaptation.estimate.phi
-            estimates[episode.name] = adaptation.as_dict()
-        phis[episode.name] = unit
+        adaptation = adapt(model, episode, material, estimate_pushes, search, cost)
+        estimates[episode.name] = adaptation.as_dict()
+        phis[episode.name] = adaptation.estimate.phi
         for k, steps in enumerate(cut_episode(episode, info.tool_travel)):
             step_pushes.append(StepPush(episode.name, k, material, steps, None))
-            roles.append("estimation" if (k < estimate_pushes and not known_phi and len(episode.pushes) > estimate_pushes)
-                         else "prediction")
+            roles.append("estimation" if k < estimate_pushes < len(episode.pushes) else "prediction")
             actions.append(np.asarray(episode.pushes[k].action, np.float64))
     rolled = rollout_pushes(model, step_pushes, [phis[p.episode] for p in step_pushes])
     residuals, one_step = one_step_residuals(model, step_pushes, phis, actions)

@@ -39,14 +39,6 @@ class ProbeConfig:
 
 
 @dataclass
-class Fit:
-    """Per-push final-state Chamfer (m) of one parameter setting, fit and held-out pushes apart."""
-
-    fit: np.ndarray
-    held_out: np.ndarray
-
-
-@dataclass
 class Candidate:
     effect: str
     value: float  # fitted value, registry units
@@ -116,7 +108,6 @@ class _Replayer:
         self.replays, self.episodes = replays, episodes
         self.split = [max(1, len(e.pushes) // 2) for e in episodes]
         self.frames = [[check_frames(p) for p in e.pushes] for e in episodes]
-        self.simulations = 0
 
     def run(self, settings: list[list[dict[str, float]]]) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
         """settings[s][e]: the parameters of object e in setting s -> per setting: per push the simulated
@@ -128,7 +119,6 @@ class _Replayer:
                     jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
                     index.append((s, e, k))
         states = self.replays.run(jobs)
-        self.simulations += len(jobs)
         out_states = [[] for _ in settings]
         out_errors = [[] for _ in settings]
         for (s, e, k), sim in zip(index, states):
