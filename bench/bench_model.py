@@ -35,11 +35,14 @@ def rope_like(n: int, steps: int, rng: np.random.Generator) -> StepPush:
 
 
 def timed(fn, repeats: int) -> float:
+    """Median seconds per call over `repeats` calls after one warm-up call."""
     fn()
-    start = time.perf_counter()
+    times = []
     for _ in range(repeats):
+        start = time.perf_counter()
         fn()
-    return (time.perf_counter() - start) / repeats
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
 
 
 def main() -> None:
@@ -73,9 +76,9 @@ def main() -> None:
     for size in (1, args.batch):
         state, futures, _ = one.batch(rng.choice(len(one), size))
         with torch.no_grad():
-            latency = timed(lambda: model.step(state, futures[0]), 5 if size > 1 else 50)
-            edges = timed(lambda: model.edges(state), 5 if size > 1 else 50)
-        print(f"inference, {size} graph(s): {latency * 1e3:.1f} ms per step (edges {edges * 1e3:.1f} ms)")
+            latency = timed(lambda: model.step(state, futures[0]), 11 if size > 1 else 50)
+            edges = timed(lambda: model.edges(state), 11 if size > 1 else 50)
+        print(f"inference, {size} graph(s): {latency * 1e3:.1f} ms per step, median (edges {edges * 1e3:.1f} ms)")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ def mlp(inputs: int, hidden: int, outputs: int, layers: int, layer_norm: bool) -
     sizes = [inputs] + [hidden] * layers
     modules: list[nn.Module] = []
     for a, b in zip(sizes, sizes[1:]):
-        modules += [nn.Linear(a, b), nn.ReLU()]
+        modules += [nn.Linear(a, b), nn.ReLU(inplace=True)]  # in place: a Linear's output is not saved
     modules.append(nn.Linear(sizes[-1], outputs))
     if layer_norm:
         modules.append(nn.LayerNorm(outputs))
@@ -58,14 +58,17 @@ class Propagation(nn.Module):
 
     def forward(self, v: torch.Tensor, e: torch.Tensor, receivers: torch.Tensor, senders: torch.Tensor,
                 graph_of: torch.Tensor | None = None, graph_size: torch.Tensor | None = None):
-        pre = self.edge_in(e) + self.receiver_in(v)[receivers] + self.sender_in(v)[senders]
-        e = e + self.edge_rest(torch.relu(pre))
+        # Gathers, sums and the edge term fused into in-place passes over the [E, hidden] buffer (none of
+        # these buffers is saved for backward, so autograd allows it): memory passes dominate on a CPU.
+        pre = (self.receiver_in(v) + self.edge_in.bias).index_select(0, receivers)
+        pre.add_(self.sender_in(v).index_select(0, senders)).addmm_(e, self.edge_in.weight.t()).relu_()
+        e = self.edge_rest(pre).add_(e)
         incoming = torch.zeros_like(v).index_add_(0, receivers, e)
         parts = [v, incoming]
         if self.global_context:
             pooled = torch.zeros(len(graph_size), v.shape[1], dtype=v.dtype).index_add_(0, graph_of, v)
-            parts.append(self.graph(pooled / graph_size[:, None])[graph_of])
-        v = v + self.node(torch.cat(parts, dim=-1))
+            parts.append(self.graph(pooled / graph_size[:, None]).index_select(0, graph_of))
+        v = self.node(torch.cat(parts, dim=-1)).add_(v)
         return v, e
 
 

@@ -134,3 +134,29 @@ def test_a_data_set_of_another_material_is_rejected(model, tmp_path):
                           [Episode(name="c", tool="gripper", tool_radius=0.0, pushes=(push,))])
     with pytest.raises(ModelInputError, match="knows no material 'cloth'"):
         check_dataset(model, str(path))
+
+
+def test_fused_message_passing_equals_the_textbook_formula_and_its_gradients():
+    """The in-place fused propagation computes e' = e + f_E([e, v_r, v_s]), v' = v + f_V([v, Σe', g])."""
+    from adaptigraph.dynamics.network import Propagation
+
+    torch.manual_seed(0)
+    step = Propagation(hidden=8, layers=2, layer_norm=True, global_context=True).double()
+    v = torch.randn(7, 8, dtype=torch.float64, requires_grad=True)
+    e = torch.randn(12, 8, dtype=torch.float64, requires_grad=True)
+    receivers, senders = torch.randint(0, 7, (12,)), torch.randint(0, 7, (12,))
+    graph_of = torch.tensor([0, 0, 0, 1, 1, 1, 1])
+    size = torch.bincount(graph_of).double()
+
+    def textbook(v, e):
+        w = torch.cat([step.edge_in.weight, step.receiver_in.weight, step.sender_in.weight], dim=1)
+        first = torch.relu(torch.cat([e, v[receivers], v[senders]], 1) @ w.t() + step.edge_in.bias)
+        e2 = e + step.edge_rest(first)
+        incoming = torch.zeros_like(v).index_add(0, receivers, e2)
+        pooled = torch.stack([v[graph_of == g].mean(0) for g in range(2)])
+        return v + step.node(torch.cat([v, incoming, step.graph(pooled)[graph_of]], 1)), e2
+
+    got, want = step(v, e, receivers, senders, graph_of, size), textbook(v, e)
+    for a, b in zip(got, want):
+        torch.testing.assert_close(a, b)
+    assert torch.autograd.gradcheck(lambda v, e: step(v, e, receivers, senders, graph_of, size), (v, e))
