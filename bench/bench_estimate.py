@@ -1,9 +1,10 @@
 """Benchmark: wall time of one rope object's estimation (50 trials, 5 interactions) on this machine.
 
-    python bench/bench_estimate.py --model MODEL --data FILE [--objects 5] [--pushes 5]
+    python bench/bench_estimate.py --model MODEL [--data FILE] [--objects 5] [--pushes 5]
 
-Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the file
-carries true properties.
+Without --data, the objects are the test split of the model's own training data set (never trained
+on). Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the
+file carries true properties (goal at the quick profile: Spearman >= 0.9 over >= 20 objects).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import time
 import torch
 
 from adaptigraph.dynamics.io import load_model
+from adaptigraph.dynamics.pipeline import splits, train_config_from
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.estimation.evaluate import adapt_file, score
 from adaptigraph.estimation.search import SearchConfig
@@ -22,15 +24,19 @@ from adaptigraph.estimation.search import SearchConfig
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True, help="a model file")
-    parser.add_argument("--data", required=True, help="an episode file")
+    parser.add_argument("--data", help="an episode file (default: the test split of the model's data set)")
     parser.add_argument("--objects", type=int, default=5)
     parser.add_argument("--pushes", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    model, _ = load_model(args.model)
-    with EpisodeReader(args.data) as reader:
-        names = set(reader.names[: args.objects])
+    model, extra = load_model(args.model)
+    if args.data:
+        with EpisodeReader(args.data) as reader:
+            names = set(reader.names[: args.objects])
+    else:
+        args.data = extra["datasets"][0]["path"]
+        names = set(splits(args.data, train_config_from(extra["train_config"]))["test"][: args.objects])
     start = time.perf_counter()
     adaptations = adapt_file(model, args.data, names, args.pushes, SearchConfig())
     seconds = (time.perf_counter() - start) / len(adaptations)

@@ -36,6 +36,12 @@ class State:
     materials: list[str]
     phi: torch.Tensor
 
+    def head(self, graphs: int) -> State:
+        """The first `graphs` graphs of the batch."""
+        objects, tools = sum(self.object_counts[:graphs]), sum(self.tool_counts[:graphs])
+        return State(self.objects[:, :objects], self.tools[:, :tools], self.object_counts[:graphs],
+                     self.tool_counts[:graphs], self.materials[:graphs], self.phi[:graphs])
+
     def advanced(self, objects_next: torch.Tensor, tools_next: torch.Tensor) -> State:
         """The state one step later: histories shifted by one."""
         return State(torch.cat([self.objects[1:], objects_next[None]]), torch.cat([self.tools[1:], tools_next[None]]),
@@ -142,3 +148,25 @@ class LearnedSimulator(nn.Module):
             out.append(nxt)
             state = state.advanced(nxt, tools_next)
         return torch.stack(out)
+
+    def final_states(self, state: State, tools_future: torch.Tensor, steps: list[int]) -> list[torch.Tensor]:
+        """Each graph's predicted object positions after its own number of steps, [N_g, 3] m per graph.
+
+        Graphs must come longest first (`steps` non-increasing); a graph leaves the batch once it has
+        its outcome, so pushes of different lengths roll out together without stepping padded tool paths.
+        """
+        if any(a < b for a, b in zip(steps, steps[1:])):
+            raise ValueError("final_states needs the graphs ordered by non-increasing step count")
+        out: list[torch.Tensor | None] = [None] * len(steps)
+        tool_end = np.cumsum(state.tool_counts)
+        for s, tools_next in enumerate(tools_future[: max(steps, default=0)]):
+            active = sum(n > s for n in steps)
+            state = state.head(active)
+            tools_next = tools_next[: tool_end[active - 1]]
+            nxt = self.step(state, tools_next)
+            starts = np.concatenate([[0], np.cumsum(state.object_counts)])
+            for g in range(active):
+                if steps[g] == s + 1:
+                    out[g] = nxt[starts[g]:starts[g + 1]]
+            state = state.advanced(nxt, tools_next)
+        return out

@@ -53,8 +53,8 @@ class Objective:
         if cost == "corner_mse" and not all(p.correspondence for p in obs.pushes):
             raise ModelInputError("corner_mse needs particle correspondence; these observations have none")
         self.model, self.obs, self.cost = model, obs, cost
-        # pushes of different lengths roll out together: shorter tool paths are padded with their last
-        # position and each push's outcome is read at its own last step
+        # pushes of different lengths roll out together: tool paths are padded to one length (a batch
+        # needs one tensor) and each push leaves the batch at its own last step
         longest = max(p.steps for p in obs.pushes)
         self.padded = [PushSteps(p.object, np.concatenate([p.tool, np.repeat(p.tool[-1:], longest - p.steps, 0)]),
                                  p.correspondence) for p in obs.pushes]
@@ -65,14 +65,13 @@ class Objective:
         candidates = np.atleast_2d(np.asarray(candidates, np.float64))
         out = np.zeros((len(candidates), len(self.obs.pushes)))
         pairs = [(b, j) for b in range(len(candidates)) for j in range(len(self.obs.pushes))]
+        pairs.sort(key=lambda pair: -self.obs.pushes[pair[1]].steps)  # longest first: finished pushes leave
         with torch.no_grad():
             state, tools = start_state(self.model, [self.padded[j] for _, j in pairs], [self.obs.material] * len(pairs),
                                        [candidates[b] for b, _ in pairs])
-            path = self.model.rollout(state, tools)
-        bounds = np.cumsum([0] + state.object_counts)
-        for k, (b, j) in enumerate(pairs):
+            finals = self.model.final_states(state, tools, [self.obs.pushes[j].steps for _, j in pairs])
+        for pred, (b, j) in zip(finals, pairs):
             push = self.obs.pushes[j]
-            pred = path[push.steps - 1, bounds[k]:bounds[k + 1]]
             truth = torch.from_numpy(push.object[-1].astype(np.float64))
             out[b, j] = float(chamfer(pred, truth) if self.cost == "chamfer" else mse(pred, truth))
         self.evaluations += len(candidates)

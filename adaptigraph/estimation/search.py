@@ -20,13 +20,14 @@ EDGE = 0.02  # an estimate within this (normalized) distance of the domain's edg
 class SearchConfig:
     trials: int = 50  # objective evaluations (the original: 50 calls)
     batch: int = 10  # candidates asked, evaluated in one rollout, then told together
-    startup: int = 29  # space-filling trials before the GP (the original: 20 of 50); for one property the belief
-    # grid itself, so its evaluations serve both the search and the belief
+    startup: int = 40  # space-filling trials before the GP (the original: 20 of 50); for one property the belief
+    # grid itself, so its evaluations serve both the search and the belief. On a CPU one batched rollout of
+    # the grid costs less than the GP's asks (~65 ms each), so most of the budget goes to the grid
     extension: float = 0.2  # search [-e, 1 + e] in normalized units: objects beyond the training range
     sampler: str = "auto"  # auto (GP for 1-D, CMA-ES otherwise) | gp | cmaes | tpe | random
     seed: int = 0
     temperature: float = 0.05  # τ of the belief π(φ) ∝ E_push[exp(-cost / (τ · min cost))]
-    grid: int = 29  # belief grid points per dimension (1-D; 15 per dimension beyond): 0.05 apart
+    grid: int = 40  # belief grid points per dimension (1-D; 15 per dimension beyond): 0.036 apart
 
 
 @dataclass

@@ -38,6 +38,25 @@ def test_costs_are_batched_per_candidate_and_push(model):
     assert np.allclose(objective(np.array([[0.2]])), costs[0].mean())
 
 
+def test_pushes_of_different_lengths_cost_what_each_push_alone_costs(model):
+    """Finished pushes leave the batch; each cost equals a single-push rollout read at its own last step."""
+    from adaptigraph.dynamics.windows import start_state
+    from adaptigraph.metrics import chamfer
+
+    ep = episode_from([synthetic_push(1, steps=3), synthetic_push(2, steps=6), synthetic_push(3, steps=4)])
+    obs = observations(model, ep, "rope")
+    candidates = np.array([[0.1], [0.8]])
+    costs = Objective(model, obs).per_push(candidates)
+    for b, unit_phi in enumerate(candidates):
+        for j, push in enumerate(obs.pushes):
+            state, tools = start_state(model, [push], ["rope"], [unit_phi])
+            with torch.no_grad():
+                final = model.rollout(state, tools)[push.steps - 1]
+            alone = float(chamfer(final, torch.from_numpy(push.object[-1].astype(np.float64))))
+            assert costs[b, j] == pytest.approx(alone, rel=1e-6)
+    assert len({p.steps for p in obs.pushes}) == 3
+
+
 def test_first_k_pushes_are_used_and_the_rest_checks(model):
     ep = episode_from([synthetic_push(s) for s in range(3)], properties={"stiffness": 1e-4})
     result = adapt(model, ep, "rope", 2, SearchConfig(trials=6, batch=3, seed=0))

@@ -25,7 +25,7 @@ def test_gp_search_finds_a_1d_minimum_in_batches():
     assert abs(est.phi[0] - 0.3) < 0.05
     # the startup grid (the belief's grid) in one batch, then GP trials asked, evaluated and told ten at a
     # time; the belief reuses the grid's evaluations, so no further batch
-    assert bowl.batches == [29, 10, 10, 1]
+    assert bowl.batches == [40, 10]
     assert len(est.trials) == 50 and est.cost == min(c for _, c in est.trials)
     assert abs(est.mean[0] - 0.3) < 0.05 and 0 < est.std[0] < 0.2
     assert not est.outside_training_range and not est.at_domain_edge
