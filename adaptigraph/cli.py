@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from adaptigraph.settings import configure_environment
+from adaptigraph.settings import check_servers, configure_environment
 
 
 class UsageError(ValueError):
@@ -203,6 +203,62 @@ def cmd_demo(args: argparse.Namespace) -> dict:
             "estimate": {"estimates": estimates, "run_id": result["estimate"]["run_id"]}}
 
 
+def _spec_and_refresh(args: argparse.Namespace):
+    from adaptigraph.experiment import load_spec
+
+    spec = load_spec(args.spec)  # rejected before Prefect starts, naming the key
+    return spec, list(dict.fromkeys(args.refresh or []))
+
+
+def _print_sweep(result: dict) -> None:
+    for key, r in result["results"].items():
+        if "evaluate" in r:
+            methods = r["evaluate"]["methods"]
+            print(f"{key}: held-out rollout Chamfer " + ", ".join(
+                f"{name} {m['rollout_chamfer'] * 1e3:.1f} mm" for name, m in methods.items()), file=sys.stderr)
+        if "estimate" in r:
+            print(f"{key}: estimates in {r['estimate']['results']}", file=sys.stderr)
+    print(f"executed: {', '.join(result['executed']) or 'nothing'}; cached: {', '.join(result['cached']) or 'nothing'}",
+          file=sys.stderr)
+    print(f"MLflow experiment {result['experiment']}, parent run {result['run_id']}", file=sys.stderr)
+
+
+def _sweep_payload(result: dict) -> dict:
+    keep = ("experiment", "run_id", "stages", "refresh", "executed", "cached", "champions", "results")
+    return {k: result[k] for k in keep if k in result}
+
+
+def cmd_sweep(args: argparse.Namespace) -> dict:
+    spec, refresh = _spec_and_refresh(args)
+    from flows.sweep import run_spec
+
+    result = run_spec(spec, list(spec.stages), refresh)
+    _print_sweep(result)
+    return _sweep_payload(result)
+
+
+def cmd_run(args: argparse.Namespace) -> dict:
+    from adaptigraph.experiment import upstream_of
+
+    spec, refresh = _spec_and_refresh(args)
+    from flows.sweep import run_spec
+
+    result = run_spec(spec, upstream_of(args.stage), refresh)
+    _print_sweep(result)
+    return _sweep_payload(result)
+
+
+def cmd_runs(args: argparse.Namespace) -> dict:
+    from tasks.runs import compare_runs, format_comparison, plot_comparison
+    from tasks.tracking import results_file
+
+    result = compare_runs(args.run_a, args.run_b)
+    plot = plot_comparison(result, results_file(f"runs-{args.run_a[:8]}-{args.run_b[:8]}.png"))
+    print(format_comparison(result), file=sys.stderr if args.json else sys.stdout)
+    print(f"plot: {plot}", file=sys.stderr)
+    return {**result, "plot": str(plot)}
+
+
 def _check_measured(args: argparse.Namespace) -> None:
     """The arguments of compare/diagnose/discover, checked before Prefect starts."""
     if args.pushes < 1:
@@ -370,6 +426,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int)
     p.add_argument("--workers", type=int)
     p.add_argument("--null-objects", type=int, default=6)
+    p = add("sweep", cmd_sweep, "every stage of an experiment spec, for every material and seed (cached stages reused)")
+    p.add_argument("--spec", required=True, help="an experiment spec (YAML), e.g. experiments/quick.yaml")
+    p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")
+    p = add("run", cmd_run, "one stage of an experiment spec; its upstream stages come from the cache")
+    p.add_argument("stage", choices=["generate", "train", "evaluate", "estimate", "discover"])
+    p.add_argument("--spec", required=True, help="an experiment spec (YAML)")
+    p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")
+    p = add("runs", cmd_runs, "MLflow runs: compare two runs' settings and metrics (printed and plotted)")
+    p.add_argument("action", choices=["compare"])
+    p.add_argument("run_a", metavar="RUN_A")
+    p.add_argument("run_b", metavar="RUN_B")
     p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
     p.add_argument("--material", default="rope")
     p.add_argument("--profile", default="quick")
@@ -381,10 +448,14 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     from adaptigraph.dynamics.io import ModelFileError
     from adaptigraph.dynamics.train import TrainingDiverged
     from adaptigraph.episodes import EpisodeFormatError
+    from adaptigraph.experiment import SpecError
+    from adaptigraph.settings import ServerUnreachable
     from registry import RegistryError
 
     known = [UsageError, RegistryError, EpisodeFormatError, FileNotFoundError, ModelFileError, TrainingDiverged,
-             ModelInputError]
+             ModelInputError, SpecError, ServerUnreachable]
+    if "tasks.runs" in sys.modules:
+        known.append(sys.modules["tasks.runs"].RunLookupError)
     if "tasks.tracking" in sys.modules:
         known.append(sys.modules["tasks.tracking"].ModelReferenceError)
     return tuple(known)
@@ -445,13 +516,15 @@ def main(argv: list[str] | None = None) -> int:
     code, payload = 0, None
     try:
         with contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext():
+            if args.command not in ("registry", "validate"):
+                check_servers()
             payload = args.fn(args)
         payload["seconds"] = round(time.perf_counter() - started, 3)
     except _known_errors() as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"adaptigraph {args.command}: error: {message}", file=sys.stderr)
         code, payload = 2, {"error": message}
-    except BaseException as exc:  # noqa: BLE001 - only interruptions are handled; anything else re-raises
+    except BaseException as exc:
         if not isinstance(exc, _interruptions()):
             raise
         _RESULT["interrupted"] = True

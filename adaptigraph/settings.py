@@ -40,3 +40,31 @@ def configure_environment() -> Path:
     for key, value in defaults.items():
         os.environ.setdefault(key, value)
     return home
+
+
+class ServerUnreachable(RuntimeError):
+    """A configured server (Prefect API, MLflow tracking) does not answer; one line naming its URL."""
+
+
+def check_servers(timeout: float = 5.0) -> None:
+    """Fail fast when PREFECT_API_URL or an http(s) MLFLOW_TRACKING_URI is set but does not answer."""
+    import urllib.error
+    import urllib.request
+
+    checks = []
+    if os.environ.get("PREFECT_API_URL"):
+        checks.append(("Prefect API", os.environ["PREFECT_API_URL"].rstrip("/"), "/health",
+                       "start it (prefect server start) or unset PREFECT_API_URL for the embedded one"))
+    tracking = os.environ.get("MLFLOW_TRACKING_URI", "")
+    if tracking.startswith(("http://", "https://")):
+        checks.append(("MLflow tracking server", tracking.rstrip("/"), "/health",
+                       "start it (mlflow server) or unset MLFLOW_TRACKING_URI for the project's SQLite file"))
+    for what, url, path, advice in checks:
+        try:
+            with urllib.request.urlopen(url + path, timeout=timeout) as response:
+                response.read(64)
+        except urllib.error.HTTPError:
+            continue  # it answered (an error page still means the server is up)
+        except (urllib.error.URLError, OSError) as exc:
+            reason = getattr(exc, "reason", exc)
+            raise ServerUnreachable(f"{what} at {url} could not be reached ({reason}); {advice}") from None

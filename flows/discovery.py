@@ -53,7 +53,7 @@ def probe_settings() -> dict:
 
 @flow(name="compare")
 def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
-            parent_run_id: str | None = None) -> dict:
+            parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
     """Model vs measurements against the model's own null; HTML report and MLflow run."""
     start = time.perf_counter()
     model = pinned_model(model)
@@ -62,21 +62,21 @@ def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tria
     search = search_settings(trials, seed)
     null = null_comparison(model, model_sha, _model_dataset(info), info["train_config"], NULL_OBJECTS, pushes, search)
     result = compare_measurements(model, model_sha, _measurements(measurements), null, pushes, search,
-                                  parent_run_id=parent_run_id)
+                                  parent_run_id=parent_run_id, tracking=tracking)
     return {**result, "model_uri": model, "seconds": round(time.perf_counter() - start, 3)}
 
 
 @flow(name="diagnose")
 def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
              workers: int | None = None, null_objects: int = NULL_PROBE_OBJECTS,
-             parent_run_id: str | None = None) -> dict:
+             parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
     """Compare, then rank the material's declared effects by how much of the mismatch each explains."""
     from adaptigraph.episodes import EpisodeReader
     from registry import get_material
 
     start = time.perf_counter()
     compared = compare(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
-                       parent_run_id=parent_run_id)
+                       parent_run_id=parent_run_id, tracking=tracking)
     info = describe_model(compared["model_uri"])
     material = get_material(info["datasets"][0]["material"])
     settings, workers = probe_settings(), workers or os.cpu_count() or 1
@@ -87,7 +87,7 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
             "rollout Chamfer, null (mm)": 1e3 * compared["null_summary"]["rollout_chamfer"],
             "flagged atlas groups": ", ".join(compared["flagged"]) or "none"}
     result = diagnose_measurements(material.model_dump_json(), _measurements(measurements), null, settings, workers,
-                                   view, parent_run_id=parent_run_id)
+                                   view, parent_run_id=parent_run_id, tracking=tracking)
     return {**result, "compare": compared, "seconds": round(time.perf_counter() - start, 3)}
 
 

@@ -8,13 +8,12 @@ import time
 from prefect import flow, task
 
 from adaptigraph.dynamics.config import PROFILES, ModelInputError
-from flows.common import cached_call
+from flows.common import cached_call, refresh_requested
 from flows.estimation import estimate
 from flows.generate import generate
 from tasks.estimation import held_out_objects
 from tasks.models import evaluate_models, train_model
 from tasks.tracking import model_ok
-
 
 HELD_OUT_OBJECTS = 12  # test-split objects the demo estimates (a few seconds each)
 ESTIMATION_PUSHES = 3  # estimate from the first three pushes, check on the last two
@@ -31,17 +30,28 @@ def training_settings(profile: str, epochs: int | None, seed: int) -> tuple[dict
     return dataclasses.asdict(config), dict(overrides)
 
 
+def baseline_variants(datasets: list[dict]) -> list[str]:
+    """The paper's baselines for these data sets: Separate GNN, and Unified GNN when several materials."""
+    return ["separate_gnn"] + (["unified_gnn"] if len({d["material"] for d in datasets}) > 1 else [])
+
+
 def train_variants(datasets: list[dict], variants: list[str], profile: str, train_config: dict, overrides: dict,
-                   progress: bool) -> dict[str, tuple[dict, bool]]:
-    """Train several variants side by side (threads; each trains on one core) -> {variant: (ref, cache_hit)}."""
-    args = dict(datasets=datasets, profile=profile, train_config=train_config, overrides=overrides, progress=progress)
-    futures = {v: train_model.submit(variant=v, **args) for v in variants}
+                   progress: bool, tracking: dict | None = None) -> dict[str, tuple[dict, bool]]:
+    """Train several variants side by side (on the flow's task runner: threads, a core each, or a Dask
+    cluster) -> {variant: (ref, cache_hit)}."""
+    args = dict(datasets=datasets, profile=profile, train_config=train_config, overrides=overrides, progress=progress,
+                tracking=tracking)
+    futures = {}
+    for v in variants:
+        fresh = refresh_requested(train_model, {**args, "variant": v})
+        futures[v] = (train_model.with_options(refresh_cache=True) if fresh else train_model).submit(variant=v, **args)
     out = {}
     for variant, future in futures.items():
         future.wait()
         ref, hit = future.result(), future.state.name == "Cached"
         if hit and not model_ok(ref):  # its MLflow records were deleted since: train again
-            ref, hit = cached_call(train_model.with_options(refresh_cache=True), model_ok, variant=variant, **args)
+            ref, hit = cached_call(train_model.with_options(refresh_cache=True), model_ok, submit=True,
+                                   variant=variant, **args)
         out[variant] = (ref, hit)
     return out
 
@@ -81,8 +91,8 @@ def evaluate(model: str, progress: bool = True) -> dict:
             raise ModelInputError(f"data set {old['path']} changed since the model was trained (sha256 differs)")
     datasets = [dataset_ref(d) for d in datasets]
     ours = {"model_uri": model, "run_id": info["run_id"]}
-    variants = ["separate_gnn"] + (["unified_gnn"] if len(datasets) > 1 else [])
-    trained = train_variants(datasets, variants, info["profile"], info["train_config"], info["overrides"], progress)
+    trained = train_variants(datasets, baseline_variants(datasets), info["profile"], info["train_config"],
+                             info["overrides"], progress)
     baselines = {variant: ref for variant, (ref, _) in trained.items()}
     result = evaluate_models(ours, baselines, datasets, info["train_config"])
     return {**result, "seconds": round(time.perf_counter() - start, 3)}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from adaptigraph.episodes import Episode, EpisodeWriter
@@ -43,9 +43,10 @@ def simulate_episodes(material: Material, profile: Profile, seed: int, workers: 
 
 def generate_dataset(material: Material, profile: Profile, seed: int, path: str | Path,
                      workers: int = 1, effects: dict[str, float] | None = None,
-                     progress: bool = True) -> Path:
+                     progress: bool = True, on_episode: Callable[[int, int], None] | None = None) -> Path:
     """Simulate `profile.episodes` episodes and write them to `path` (temporary file, then rename).
 
+    `on_episode(done, total)` is called after each episode is written (progress for a log).
     An interruption (Ctrl-C, kill, an error in a worker) leaves no file at `path`.
     """
     from tqdm import tqdm
@@ -56,4 +57,6 @@ def generate_dataset(material: Material, profile: Profile, seed: int, path: str 
         for episode in simulate_episodes(material, profile, seed, workers, effects):
             writer.write(episode)
             bar.update()
+            if on_episode:
+                on_episode(bar.n, profile.episodes)
     return Path(path)

@@ -10,7 +10,7 @@ from pathlib import Path
 from prefect.cache_policies import INPUTS, TASK_SOURCE, CacheKeyFnPolicy, CachePolicy
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def code_digest(*modules: str) -> str:
     """sha256 over the source of the named modules or packages (every .py file, in path order)."""
     digest = hashlib.sha256()

@@ -10,6 +10,7 @@ from prefect.cache_policies import CacheKeyFnPolicy
 from adaptigraph.hashing import file_sha256, value_sha256
 from registry import Material, get_profile
 from tasks.caching import code_digest, code_policy
+from tasks.progress import stage_logger
 
 DATA_CODE = ("sim", "registry", "adaptigraph.episodes", "adaptigraph.pointcloud")
 
@@ -43,6 +44,14 @@ def generate_data(material_json: str, profile: str, seed: int, out_dir: str,
     spec = get_profile(material, profile)
     path = Path(out_dir) / dataset_name(material, profile, seed, effects)
     path.parent.mkdir(parents=True, exist_ok=True)
-    generate_dataset(material, spec, seed, path, workers=workers, effects=effects, progress=progress)
+    logger = stage_logger()
+    step = max(1, spec.episodes // 10)
+
+    def logged(done: int, total: int) -> None:
+        if done % step == 0 or done == total:
+            logger.info("generate %s %s seed %d: %d/%d episodes simulated", material.name, profile, seed, done, total)
+
+    generate_dataset(material, spec, seed, path, workers=workers, effects=effects, progress=progress,
+                     on_episode=logged)
     return {"path": str(path), "sha256": file_sha256(path), "size": path.stat().st_size,
             "episodes": spec.episodes, "material": material.name, "profile": profile, "seed": seed}

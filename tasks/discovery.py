@@ -16,11 +16,11 @@ from prefect import task
 from adaptigraph.hashing import file_sha256, value_sha256
 from tasks.caching import code_digest, code_policy
 from tasks.tracking import (
-    experiment_id,
     flat,
     log_json,
     resolve_model,
     results_file,
+    run_place,
     write_json,
 )
 
@@ -85,10 +85,10 @@ CORRESPONDENCE_NOTE = ("These measurements have no particle correspondence: roll
                        "particle, so the atlas's biases are approximate.")
 
 
-@task(name="compare_measurements", cache_policy=code_policy(*COMPARE_CODE, ignore=("parent_run_id",)),
+@task(name="compare_measurements", cache_policy=code_policy(*COMPARE_CODE, ignore=("parent_run_id", "tracking")),
       persist_result=True, result_serializer="json")
 def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, null: dict, pushes: int,
-                         search: dict, parent_run_id: str | None = None) -> dict:
+                         search: dict, parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
     """Estimate φ on each episode's first pushes, predict all, stratify the residuals against the null.
 
     Returns {run_id, report, results, summary, null_summary, flagged, estimates}.
@@ -110,8 +110,9 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
     groups = atlas(comparison.residuals, null_comparison_.residuals)
     notes = [] if comparison.correspondence else [CORRESPONDENCE_NOTE]
     name = Path(measurements["path"]).name
-    tags = {"stage": "compare", "measurements": name, **({"mlflow.parentRunId": parent_run_id} if parent_run_id else {})}
-    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"compare {name}", tags=tags) as run:
+    experiment, parent = run_place(tracking, parent_run_id)
+    with mlflow.start_run(experiment_id=experiment, run_name=f"compare {name}",
+                          tags={"stage": "compare", "measurements": name, **parent}) as run:
         summary, null_summary = comparison.summary(), null_comparison_.summary(None)
         mlflow.log_params({"model": model_uri, "measurements": measurements["path"],
                            "measurements.sha256": measurements["sha256"], "pushes": pushes, **flat("search", search)})
@@ -154,10 +155,11 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
 
 
 @task(name="diagnose_measurements",
-      cache_policy=code_policy(*PROBE_CODE, ignore=("workers", "parent_run_id", "model_view")),
+      cache_policy=code_policy(*PROBE_CODE, ignore=("workers", "parent_run_id", "model_view", "tracking")),
       persist_result=True, result_serializer="json")
 def diagnose_measurements(material_json: str, measurements: dict, null: dict, probe_config: dict, workers: int = 1,
-                          model_view: dict | None = None, parent_run_id: str | None = None) -> dict:
+                          model_view: dict | None = None, parent_run_id: str | None = None,
+                          tracking: dict | None = None) -> dict:
     """Rank the material's declared effects by how much of the measurements' mismatch each explains.
 
     Returns {answer, ranking, confusions, report, results, run_id}.
@@ -176,8 +178,9 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
     null_probe_ = probe_from_dict(json.loads(Path(null["path"]).read_text()))
     result = diagnose(material, episodes, null_probe_, ProbeConfig(**probe_config, workers=workers))
     name = Path(measurements["path"]).name
-    tags = {"stage": "diagnose", "measurements": name, **({"mlflow.parentRunId": parent_run_id} if parent_run_id else {})}
-    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"diagnose {name}", tags=tags) as run:
+    experiment, parent = run_place(tracking, parent_run_id)
+    with mlflow.start_run(experiment_id=experiment, run_name=f"diagnose {name}",
+                          tags={"stage": "diagnose", "measurements": name, **parent}) as run:
         mlflow.log_params({"measurements": measurements["path"], "answer": result.answer, **flat("probe", probe_config)})
         for c in result.probe.candidates:
             mlflow.log_metrics({f"score.{c.effect}": c.score, f"gain.{c.effect}": c.gain, f"value.{c.effect}": c.value})

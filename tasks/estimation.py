@@ -13,23 +13,25 @@ from prefect import task
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
 from tasks.caching import code_digest, code_policy
+from tasks.figures import DRAWING
+from tasks.progress import stage_logger
 from tasks.tracking import (
-    experiment_id,
     flat,
     log_json,
     resolve_model,
     results_file,
+    run_place,
     write_json,
 )
 
 ESTIMATION_CODE = ("adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes", "adaptigraph.metrics")
 
 
-def _log_episode(adaptation, names: list[str], parent: str) -> None:
+def _log_episode(adaptation, names: list[str], parent: str, experiment: str) -> None:
     from adaptigraph.estimation.plots import plot_estimate
 
     e = adaptation.estimate
-    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"estimate {adaptation.episode}", nested=True,
+    with mlflow.start_run(experiment_id=experiment, run_name=f"estimate {adaptation.episode}", nested=True,
                           tags={"mlflow.parentRunId": parent, "stage": "estimate", "episode": adaptation.episode}):
         for step, (_, cost) in enumerate(e.trials):
             mlflow.log_metric("trial_cost", cost, step=step)
@@ -42,14 +44,15 @@ def _log_episode(adaptation, names: list[str], parent: str) -> None:
             mlflow.log_metrics({f"true.{n}": v for n, v in adaptation.truth.items()})
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "estimate.png")
-            plot_estimate(e, names, path, adaptation.truth_normalized)
+            with DRAWING:
+                plot_estimate(e, names, path, adaptation.truth_normalized)
             mlflow.log_artifact(path)
 
 
-@task(name="estimate_properties", cache_policy=code_policy(*ESTIMATION_CODE), persist_result=True,
-      result_serializer="json")
+@task(name="estimate_properties", cache_policy=code_policy(*ESTIMATION_CODE, ignore=("tracking",)),
+      persist_result=True, result_serializer="json")
 def estimate_properties(model_uri: str, model_sha256: str, measurements: dict, pushes: int | None,
-                        search_config: dict) -> dict:
+                        search_config: dict, tracking: dict | None = None) -> dict:
     """Estimate φ of each episode (object); returns {run_id, results (JSON path), estimates}."""
     from adaptigraph.dynamics.io import load_model
     from adaptigraph.episodes import EpisodeReader
@@ -60,18 +63,23 @@ def estimate_properties(model_uri: str, model_sha256: str, measurements: dict, p
     model, _ = load_model(resolve_model(model_uri))
     config = SearchConfig(**search_config)
     estimates = {}
+    experiment, parent = run_place(tracking)
+    logger = stage_logger()
     with EpisodeReader(measurements["path"]) as reader, \
-            mlflow.start_run(experiment_id=experiment_id(), run_name=f"estimate {Path(measurements['path']).name}",
-                             tags={"stage": "estimate"}) as run:
+            mlflow.start_run(experiment_id=experiment, run_name=f"estimate {Path(measurements['path']).name}",
+                             tags={**parent, "stage": "estimate"}) as run:
         material = reader.material
         names = list(model.config.material(material).properties)
         cost = get_material(material).estimation.cost
         mlflow.log_params({"model": model_uri, "measurements": measurements["path"], "pushes": str(pushes),
                            "measurements.sha256": measurements["sha256"], **flat("search", search_config)})
-        for episode in reader:
+        total = len(reader.names)
+        for k, episode in enumerate(reader):
             adaptation = adapt(model, episode, material, pushes, config, cost)
             estimates[episode.name] = adaptation.as_dict()
-            _log_episode(adaptation, names, run.info.run_id)
+            _log_episode(adaptation, names, run.info.run_id, experiment)
+            logger.info("estimate: object %d/%d (%s): %s in %.1f s", k + 1, total, episode.name,
+                        ", ".join(f"{n} {v:.3g}" for n, v in adaptation.properties.items()), adaptation.estimate.seconds)
         log_json(estimates, "estimates.json")
     key = value_sha256([model_uri, model_sha256, measurements, pushes, search_config, code_digest(*ESTIMATION_CODE)])
     out = write_json(estimates, results_file(f"estimates-{key[:16]}.json"))

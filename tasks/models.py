@@ -13,7 +13,9 @@ from prefect import task
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
 from tasks.caching import code_digest, code_policy
-from tasks.tracking import experiment_id, flat, log_json, register
+from tasks.figures import DRAWING
+from tasks.progress import stage_logger
+from tasks.tracking import flat, log_json, register, run_place
 
 MODEL_CODE = ("adaptigraph.dynamics", "adaptigraph.episodes", "adaptigraph.metrics", "registry")
 
@@ -36,11 +38,14 @@ def _loss_plot(history: list[dict], path: Path) -> None:
     fig.tight_layout(), fig.savefig(path, dpi=110), plt.close(fig)
 
 
-@task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress",)),
+@task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress", "tracking")),
       persist_result=True, result_serializer="json")
 def train_model(datasets: list[dict], variant: str, profile: str, train_config: dict, overrides: dict,
-                progress: bool = True) -> dict:
-    """Train one variant on the data sets; returns {model_uri, run_id, path, variant, materials}."""
+                progress: bool = True, tracking: dict | None = None) -> dict:
+    """Train one variant on the data sets; returns {model_uri, run_id, path, variant, materials}.
+
+    `tracking` ({experiment, parent_run_id}) places the MLflow run; it is not part of the cache key.
+    """
     from adaptigraph.dynamics.io import save_model
     from adaptigraph.dynamics.pipeline import fit, train_config_from
 
@@ -49,14 +54,20 @@ def train_model(datasets: list[dict], variant: str, profile: str, train_config: 
     folder = project_home() / "models"
     folder.mkdir(parents=True, exist_ok=True)
     materials = sorted({d["material"] for d in datasets})
-    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"train {'+'.join(materials)} {variant} {profile}") as run:
+    experiment, parent = run_place(tracking)
+    logger = stage_logger()
+    with mlflow.start_run(experiment_id=experiment, run_name=f"train {'+'.join(materials)} {variant} {profile}",
+                          tags=parent) as run:
         mlflow.set_tags({"stage": "train", "variant": variant, "profile": profile, "materials": ",".join(materials)})
         mlflow.log_params({**flat("train", train_config), **flat("model", overrides), "variant": variant,
                            **{f"dataset.{i}.sha256": d["sha256"] for i, d in enumerate(datasets)},
                            **{f"dataset.{i}.path": d["path"] for i, d in enumerate(datasets)}})
-        log_epoch = lambda row: mlflow.log_metrics(  # noqa: E731
-            {"train_loss": row["train_loss"], "validation_loss": row["validation_loss"],
-             "epoch_seconds": row["seconds"]}, step=row["epoch"])
+        def log_epoch(row: dict) -> None:
+            mlflow.log_metrics({"train_loss": row["train_loss"], "validation_loss": row["validation_loss"],
+                                "epoch_seconds": row["seconds"]}, step=row["epoch"])
+            logger.info("train %s %s: epoch %d/%d, train loss %.4g, validation loss %.4g (%.0f s)", variant,
+                        "+".join(materials), row["epoch"], config.epochs, row["train_loss"], row["validation_loss"],
+                        row["seconds"])
         result = fit([d["path"] for d in datasets], variant, config, overrides,
                      checkpoint=str(folder / f".checkpoint-{key}.pt"), on_epoch=log_epoch, progress=progress)
         mlflow.log_params(flat("model", result.model.config.to_dict()))
@@ -64,7 +75,8 @@ def train_model(datasets: list[dict], variant: str, profile: str, train_config: 
                  "profile": profile, "run_id": run.info.run_id}
         path = save_model(result.model, folder / f"{'+'.join(materials)}-{variant}-{key}.pt", extra)
         with tempfile.TemporaryDirectory() as tmp:
-            _loss_plot(result.history, Path(tmp) / "loss.png")
+            with DRAWING:
+                _loss_plot(result.history, Path(tmp) / "loss.png")
             mlflow.log_artifact(str(Path(tmp) / "loss.png"))
             bundle = Path(tmp) / "model"
             bundle.mkdir()
@@ -78,10 +90,13 @@ def train_model(datasets: list[dict], variant: str, profile: str, train_config: 
             "materials": materials}
 
 
-@task(name="evaluate_models", cache_policy=code_policy(*MODEL_CODE), persist_result=True,
+@task(name="evaluate_models", cache_policy=code_policy(*MODEL_CODE, ignore=("tracking",)), persist_result=True,
       result_serializer="json")
-def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict], train_config: dict) -> dict:
-    """Compare ours (true φ, mean φ) with the baselines on held-out objects, as a child run of ours' run.
+def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict], train_config: dict,
+                    tracking: dict | None = None) -> dict:
+    """Compare ours (true φ, mean φ) with the baselines on held-out objects, as a child run of ours' run
+    (of the sweep's run when `tracking` names one). The held-out result is also logged on ours' run
+    (`heldout.*`), where the champion alias looks for it.
 
     Returns {run_id, methods: {name: {one_step_mse, rollout_mse, rollout_chamfer, rollout_emd}}, gaps, table}.
     """
@@ -90,12 +105,13 @@ def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict]
     from adaptigraph.dynamics.pipeline import evaluate, train_config_from
     from tasks.tracking import resolve_model
 
-    load = lambda ref: load_model(resolve_model(ref["model_uri"]))[0]  # noqa: E731
+    load = lambda ref: load_model(resolve_model(ref["model_uri"]))[0]
     result = evaluate(load(ours), {k: load(v) for k, v in baselines.items()}, [d["path"] for d in datasets],
                       train_config_from(train_config))
     text = comparison.table(result)
-    with mlflow.start_run(experiment_id=experiment_id(), run_name=f"evaluate {ours['model_uri']}",
-                          tags={"mlflow.parentRunId": ours["run_id"], "stage": "evaluate"}) as run:
+    experiment, parent = run_place(tracking, ours["run_id"])
+    with mlflow.start_run(experiment_id=experiment, run_name=f"evaluate {ours['model_uri']}",
+                          tags={**parent, "stage": "evaluate", "model_run": ours["run_id"]}) as run:
         mlflow.log_params({"model": ours["model_uri"], **{f"baseline.{k}": v["model_uri"] for k, v in baselines.items()}})
         for name, r in result["methods"].items():
             mlflow.log_metrics({f"{name}.{k}": v for k, v in r["summary"].items() if isinstance(v, float)})
@@ -106,9 +122,14 @@ def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict]
         results = project_home() / "results"
         results.mkdir(parents=True, exist_ok=True)
         plot_path = results / f"comparison-{run.info.run_id[:12]}.png"
-        comparison.plot(result, str(plot_path))
+        with DRAWING:
+            comparison.plot(result, str(plot_path))
         mlflow.log_artifact(str(plot_path))
     methods = {name: {k: r["summary"][k] for k in ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")}
                for name, r in result["methods"].items()}
+    client = mlflow.tracking.MlflowClient()
+    for key, value in methods.get("ours_true_phi", {}).items():
+        if isinstance(value, float):
+            client.log_metric(ours["run_id"], f"heldout.{key}", value)
     return {"run_id": run.info.run_id, "methods": methods, "gaps": result["gaps_vs_ours_true_phi"], "table": text,
             "plot": str(plot_path)}

@@ -15,13 +15,23 @@ from adaptigraph.settings import project_home
 EXPERIMENT = "adaptigraph"
 
 
-def experiment_id(name: str = EXPERIMENT) -> str:
+def experiment_id(name: str | None = EXPERIMENT) -> str:
     """The experiment, created with its artifacts in the project folder (not ./mlruns)."""
+    name = name or EXPERIMENT
     mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])
     found = mlflow.get_experiment_by_name(name)
     if found is not None:
         return found.experiment_id
     return mlflow.create_experiment(name, artifact_location=(project_home() / "mlartifacts").as_uri())
+
+
+def run_place(tracking: dict | None, parent_run_id: str | None = None) -> tuple[str, dict[str, str]]:
+    """Where a stage logs its run: (experiment id, tags). `tracking` = {experiment, parent_run_id} from a
+    sweep, passed explicitly (an active run does not cross threads or processes); else the project's
+    experiment, under `parent_run_id` when given."""
+    tracking = tracking or {}
+    parent = tracking.get("parent_run_id") or parent_run_id
+    return experiment_id(tracking.get("experiment")), ({"mlflow.parentRunId": parent} if parent else {})
 
 
 def flat(prefix: str, value) -> dict[str, str]:
@@ -108,9 +118,22 @@ def resolve_model(ref: str) -> Path:
 
 
 def model_ok(ref: dict) -> bool:
-    """True when a cached training result's model still resolves (its MLflow records were not deleted)."""
+    """True when a cached training result's model still resolves (its MLflow records were not deleted).
+
+    When the model file the training wrote is still here, asking the registry for the version is enough
+    (no artifact download); otherwise the model must resolve through MLflow.
+    """
+    uri = ref["model_uri"]
+    if ref.get("path") and Path(ref["path"]).is_file() and uri.startswith("models:/") and "@" not in uri:
+        name, _, number = uri.removeprefix("models:/").rpartition("/")
+        mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])
+        try:
+            MlflowClient().get_model_version(name, number)
+        except Exception:  # noqa: BLE001 - gone (deleted) or unreachable: a fresh training is the safe answer
+            return False
+        return True
     try:
-        resolve_model(ref["model_uri"])
+        resolve_model(uri)
     except ModelReferenceError:
         return False
     return True

@@ -1,0 +1,219 @@
+"""The experiment spec: one validated YAML file that fully determines a sweep.
+
+    name, materials, profile, seeds, stages, training, evaluation, estimation, discovery, cluster
+
+A spec is checked before anything runs; a bad one is rejected in one line naming the offending
+key's path (`training.epochs`, `materials.1`). Stages form a small graph: refreshing one reruns it
+and every stage that depends on it.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+Stage = Literal["generate", "train", "evaluate", "estimate", "discover"]
+STAGES: tuple[str, ...] = ("generate", "train", "evaluate", "estimate", "discover")
+UPSTREAM: dict[str, tuple[str, ...]] = {"generate": (), "train": ("generate",), "evaluate": ("train",),
+                                        "estimate": ("train",), "discover": ("train",)}
+
+
+class SpecError(ValueError):
+    """A spec that cannot run; the message is one line and names the file and key."""
+
+
+def upstream_of(stage: str) -> list[str]:
+    """`stage` and every stage it needs, in run order."""
+    needed, todo = set(), [stage]
+    while todo:
+        s = todo.pop()
+        if s not in needed:
+            needed.add(s)
+            todo += UPSTREAM[s]
+    return [s for s in STAGES if s in needed]
+
+
+def downstream_of(stages: list[str]) -> set[str]:
+    """The stages and every stage that depends on any of them (what a refresh reruns)."""
+    out = set(stages)
+    changed = True
+    while changed:
+        changed = False
+        for s, needs in UPSTREAM.items():
+            if s not in out and out & set(needs):
+                out.add(s)
+                changed = True
+    return out
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ModelSize(_Strict):
+    """Overrides of the profile's model size (None: the profile's)."""
+
+    hidden: int | None = Field(None, ge=4, le=1024, description="latent width")
+    propagation_steps: int | None = Field(None, ge=1, le=20, description="message-passing steps L")
+    mlp_layers: int | None = Field(None, ge=1, le=6, description="hidden layers per MLP")
+
+
+class Training(_Strict):
+    variants: list[Literal["ours", "separate_gnn", "unified_gnn"]] = Field(
+        default=["ours", "separate_gnn"], min_length=1,
+        description="model variants trained per material (the evaluation trains its baselines anyway)")
+    epochs: int | None = Field(None, ge=1, le=10_000, description="None: the profile's budget")
+    batch_size: int | None = Field(None, ge=1, le=4096)
+    learning_rate: float | None = Field(None, gt=0.0, le=1.0)
+    model: ModelSize = ModelSize()
+
+    @field_validator("variants")
+    @classmethod
+    def _unique(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError("a variant is listed twice")
+        if "ours" not in v:
+            raise ValueError("must include 'ours' (the model the later stages evaluate and adapt)")
+        return v
+
+
+class Estimation(_Strict):
+    objects: int = Field(12, ge=1, le=10_000, description="held-out test objects estimated per material")
+    pushes: int = Field(3, ge=1, le=100, description="estimate from each object's first K pushes")
+    trials: int = Field(50, ge=2, le=10_000, description="objective evaluations per object")
+
+
+class Measurement(_Strict):
+    path: str = Field(description="an episode file (relative paths are taken from the spec's folder)")
+
+
+class Discovery(_Strict):
+    measurements: list[Measurement] = Field(default=[], description="files the model is compared with")
+    mode: Literal["compare", "diagnose", "loop"] = Field(
+        "diagnose", description="compare only; compare and rank the declared effects; or the whole discover loop")
+    pushes: int = Field(2, ge=1, le=100)
+    trials: int = Field(30, ge=2, le=10_000)
+    null_objects: int = Field(6, ge=2, le=1000)
+
+
+class Cluster(_Strict):
+    scheduler: str | None = Field(None, description="Dask scheduler address (tcp://HOST:PORT); None: this machine")
+    workers: int | None = Field(None, ge=1, le=1024, description="simulation processes per data set (None: cores)")
+
+    @field_validator("scheduler")
+    @classmethod
+    def _address(cls, v):
+        if v is not None and not re.fullmatch(r"(tcp|tls|inproc|ucx)://[^\s/]+(:\d+)?", v):
+            raise ValueError(f"{v!r} is not a scheduler address like tcp://127.0.0.1:8786")
+        return v
+
+
+class ExperimentSpec(_Strict):
+    name: str = Field(description="names the MLflow experiment (adaptigraph/NAME)", pattern=r"^[A-Za-z0-9][\w.-]*$",
+                      max_length=100)
+    description: str = ""
+    materials: list[str] = Field(min_length=1, description="registry materials")
+    profile: str = Field("quick", description="data profile of every material (tiny | small | quick | ...)")
+    seeds: list[int] = Field(default=[0], min_length=1, description="one data set and model per seed")
+    stages: list[Stage] = Field(default=["generate", "train", "evaluate", "estimate"], min_length=1,
+                                description="what a sweep runs (discover needs discovery.measurements)")
+    training: Training = Training()
+    estimation: Estimation = Estimation()
+    discovery: Discovery = Discovery()
+    cluster: Cluster = Cluster()
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, v):
+        if any(s < 0 for s in v) or len(set(v)) != len(v):
+            raise ValueError("seeds must be distinct non-negative integers")
+        return v
+
+    @field_validator("materials")
+    @classmethod
+    def _materials(cls, v):
+        from registry import load_registry
+
+        declared = load_registry().materials
+        for i, name in enumerate(v):
+            if name not in declared:
+                raise ValueError(f"materials.{i}: unknown material {name!r} (declared: {', '.join(sorted(declared))})")
+        if len(set(v)) != len(v):
+            raise ValueError("a material is listed twice")
+        return v
+
+    @model_validator(mode="after")
+    def _profiles_and_stages(self):
+        from registry import load_registry
+
+        declared = load_registry().materials
+        for name in self.materials:
+            if self.profile not in declared[name].profiles:
+                raise ValueError(f"profile: material {name!r} has no profile {self.profile!r} "
+                                 f"(declared: {', '.join(declared[name].profiles)})")
+        for stage in self.stages:
+            missing = [s for s in upstream_of(stage) if s not in self.stages]
+            if missing:
+                raise ValueError(f"stages: {stage!r} needs {', '.join(missing)}")
+        if "discover" in self.stages and not self.discovery.measurements:
+            raise ValueError("stages: 'discover' needs discovery.measurements")
+        return self
+
+
+def _one_line(err: ValidationError) -> str:
+    first = err.errors()[0]
+    where = ".".join(str(p) for p in first["loc"])
+    message = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        message = "unknown key"
+    elif first["type"] == "literal_error":
+        message = f"{first['input']!r} is not allowed ({first['msg'].removeprefix('Input should be ')})"
+    if ": " in message and not where:  # model-level checks name their own key
+        where, message = message.split(": ", 1)
+    more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
+    return f"{where or '(top level)'}: {message}{more}"
+
+
+def parse_spec(data, source: str = "spec") -> ExperimentSpec:
+    """A validated spec from parsed YAML (or a dict from the Prefect UI)."""
+    if not isinstance(data, dict):
+        raise SpecError(f"{source}: expected a mapping of keys (name, materials, ...), got {type(data).__name__}")
+    try:
+        return ExperimentSpec.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(f"{source}: {_one_line(exc)}") from None
+
+
+def load_spec(path: str | Path) -> ExperimentSpec:
+    """Read and validate a spec file; relative measurement paths are resolved against its folder."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise SpecError(f"spec {path}: cannot read ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise SpecError(f"spec {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    spec = parse_spec(data, f"spec {path}")
+    return resolve_paths(spec, path.resolve().parent)
+
+
+def resolve_paths(spec: ExperimentSpec, folder: Path) -> ExperimentSpec:
+    """The spec with measurement paths made absolute against `folder`; each must exist."""
+    found = []
+    for i, m in enumerate(spec.discovery.measurements):
+        p = Path(m.path) if Path(m.path).is_absolute() else folder / m.path
+        if not p.is_file():
+            raise SpecError(f"spec: discovery.measurements.{i}.path: no such file {str(p)!r}")
+        found.append(Measurement(path=str(p)))
+    return spec.model_copy(update={"discovery": spec.discovery.model_copy(update={"measurements": found})})

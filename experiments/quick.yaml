@@ -1,0 +1,15 @@
+# The README's quick sweep: rope data at the quick profile, the model and its Separate-GNN baseline
+# trained side by side, the held-out comparison, and stiffness estimated on 12 held-out ropes.
+#   adaptigraph sweep --spec experiments/quick.yaml
+name: rope-quick
+description: quick rope sweep (about 20 minutes on 2 cores)
+materials: [rope]
+profile: quick
+seeds: [0]
+stages: [generate, train, evaluate, estimate]
+training:
+  variants: [ours, separate_gnn]
+estimation:
+  objects: 12
+  pushes: 3
+  trials: 50

@@ -1,0 +1,280 @@
+"""Flows: a sweep fully determined by an experiment spec, and any one stage of it on cached upstream results.
+
+Every stage is a cached task keyed by its inputs' content, so a rerun executes only what changed;
+`refresh` reruns the named stages and every stage that depends on them. One MLflow experiment per
+spec (`adaptigraph/NAME`) and one parent run per sweep; the stages' runs are its children, and each
+stage (cached or not) is recorded on the parent as a lineage tag naming the run that produced it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from prefect import flow
+from prefect.context import FlowRunContext
+
+from adaptigraph.experiment import (
+    STAGES,
+    ExperimentSpec,
+    SpecError,
+    Stage,
+    downstream_of,
+    load_spec,
+    parse_spec,
+    resolve_paths,
+    upstream_of,
+)
+from flows.common import cached_call, refreshing
+from flows.generate import generation_args
+from flows.models import (
+    baseline_variants,
+    dataset_ref,
+    train_variants,
+    training_settings,
+)
+from tasks.data import generate_data, reference_ok
+
+# The tasks each stage owns: what a refresh of the stage reruns.
+STAGE_TASKS = {
+    "generate": {"generate_data"},
+    "train": {"train_model"},
+    "evaluate": {"evaluate_models"},
+    "estimate": {"held_out_objects", "estimate_properties"},
+    "discover": {"null_comparison", "compare_measurements", "null_probe", "diagnose_measurements"},
+}
+
+
+def experiment_name(spec: ExperimentSpec) -> str:
+    return f"adaptigraph/{spec.name}"
+
+
+def spec_from(spec_file: str | None, spec: ExperimentSpec | dict | None) -> ExperimentSpec:
+    """The spec given inline (the UI's form) or by file (relative to the working directory)."""
+    if spec is not None:
+        parsed = spec if isinstance(spec, ExperimentSpec) else parse_spec(spec)
+        return resolve_paths(parsed, Path.cwd())
+    if not spec_file:
+        raise SpecError("no spec: give spec_file (a YAML file) or spec")
+    return load_spec(spec_file)
+
+
+def task_runner(spec: ExperimentSpec):
+    """A Dask cluster when the spec names a scheduler; else threads on this machine (simulation runs in
+    its own worker processes, trainings side by side a core each)."""
+    if spec.cluster.scheduler:
+        from prefect_dask import DaskTaskRunner
+
+        return DaskTaskRunner(address=spec.cluster.scheduler)
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    return ThreadPoolTaskRunner(max_workers=max(2, len(spec.training.variants)))
+
+
+def run_spec(spec: ExperimentSpec, stages: list[str], refresh: list[str] | None = None) -> dict:
+    """Run `stages` of the spec on its task runner; `refresh` must be among them."""
+    refresh = list(refresh or [])
+    for s in refresh:
+        if s not in STAGES:
+            raise SpecError(f"refresh: unknown stage {s!r} (stages: {', '.join(STAGES)})")
+        if s not in stages:
+            raise SpecError(f"refresh: stage {s!r} is not run here (running: {', '.join(stages)})")
+    runner = task_runner(spec)
+    return sweep_stages.with_options(task_runner=runner)(spec=spec.model_dump(mode="json"), stages=stages,
+                                                         refresh=refresh)
+
+
+@flow(name="sweep")
+def sweep(spec_file: str | None = None, spec: ExperimentSpec | None = None,
+          refresh: list[Stage] | None = None) -> dict:
+    """Every stage the spec names, for every material and seed (cached stages are reused)."""
+    spec = spec_from(spec_file, spec)
+    return run_spec(spec, list(spec.stages), refresh)
+
+
+@flow(name="stage")
+def stage(stage: Stage, spec_file: str | None = None, spec: ExperimentSpec | None = None,
+          refresh: list[Stage] | None = None) -> dict:
+    """One stage alone: its upstream stages come from the cache (run only when missing or changed)."""
+    spec = spec_from(spec_file, spec)
+    return run_spec(spec, upstream_of(stage), refresh)
+
+
+@flow(name="sweep-stages")
+def sweep_stages(spec: dict, stages: list[str], refresh: list[str]) -> dict:
+    """The stages of a validated spec, under one MLflow parent run."""
+    from mlflow.tracking import MlflowClient
+
+    from tasks.tracking import experiment_id, flat, results_file, write_json
+
+    start = time.perf_counter()
+    spec = ExperimentSpec.model_validate(spec)
+    experiment = experiment_name(spec)
+    client = MlflowClient()
+    tags = {"stage": "sweep", "spec": spec.name, "stages": ",".join(stages), "refresh": ",".join(refresh) or "none"}
+    parent = client.create_run(experiment_id(experiment), run_name=f"sweep {spec.name} ({'+'.join(stages)})",
+                               tags=tags).info.run_id
+    tracking = {"experiment": experiment, "parent_run_id": parent}
+    lineage = Lineage(client, parent)
+    refreshed = set().union(*[STAGE_TASKS[s] for s in downstream_of(refresh) if s in stages])
+    status = "FAILED"
+    try:
+        client.log_batch(parent, params=[_param(k, v) for k, v in flat("spec", spec.model_dump(mode="json")).items()])
+        out: dict = {"experiment": experiment, "run_id": parent, "stages": stages, "refresh": refresh, "results": {}}
+        with refreshing(refreshed):
+            for material in spec.materials:
+                for seed in spec.seeds:
+                    key = f"{material}.s{seed}"
+                    out["results"][key] = _material_seed(spec, material, seed, stages, tracking, lineage.under(key))
+            if "evaluate" in stages:
+                out["champions"] = {m: _crown(client, parent, m) for m in spec.materials}
+        out["executed"] = lineage.executed
+        out["cached"] = lineage.cached
+        summary = write_json(out, results_file(f"sweep-{parent[:12]}.json"))
+        client.log_artifact(parent, str(summary))
+        status = "FINISHED"
+    finally:
+        client.set_terminated(parent, status)
+    return {**out, "seconds": round(time.perf_counter() - start, 3)}
+
+
+def _param(key: str, value: str):
+    from mlflow.entities import Param
+
+    return Param(key[:250], str(value)[:6000])
+
+
+class Lineage:
+    """Lineage tags on the sweep's parent run: which run (or file) produced each stage, and whether cached."""
+
+    def __init__(self, client, parent: str, prefix: str = "", executed=None, cached=None):
+        self.client, self.parent, self.prefix = client, parent, prefix
+        self.executed = executed if executed is not None else []
+        self.cached = cached if cached is not None else []
+
+    def under(self, prefix: str) -> Lineage:
+        return Lineage(self.client, self.parent, prefix, self.executed, self.cached)
+
+    def record(self, stage: str, produced: str, cache_hit: bool) -> None:
+        key = f"{self.prefix}.{stage}" if self.prefix else stage
+        self.client.set_tag(self.parent, f"lineage.{key}", produced)
+        self.client.set_tag(self.parent, f"cached.{key}", str(cache_hit).lower())
+        (self.cached if cache_hit else self.executed).append(key)
+
+
+def _on_cluster() -> bool:
+    """True when the running flow's tasks go to a Dask cluster (so tasks are submitted, not called)."""
+    ctx = FlowRunContext.get()
+    return ctx is not None and type(ctx.task_runner).__name__ == "DaskTaskRunner"
+
+
+def _training(spec: ExperimentSpec, seed: int) -> tuple[dict, dict]:
+    train_config, overrides = training_settings(spec.profile, spec.training.epochs, seed)
+    t = spec.training
+    train_config.update({k: v for k, v in (("batch_size", t.batch_size), ("learning_rate", t.learning_rate))
+                         if v is not None})
+    overrides.update({k: v for k, v in t.model.model_dump().items() if v is not None})
+    return train_config, overrides
+
+
+def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[str], tracking: dict,
+                   lineage: Lineage) -> dict:
+    from flows.estimation import estimate_file
+    from tasks.estimation import held_out_objects
+    from tasks.models import evaluate_models
+
+    submit = _on_cluster()
+    out: dict = {}
+    args = generation_args(material, spec.profile, seed, workers=spec.cluster.workers)
+    data, hit = cached_call(generate_data, reference_ok, submit=submit, **args)
+    lineage.record("generate", data["path"], hit)
+    out["generate"] = {**data, "cache_hit": hit}
+    if "train" not in stages:
+        return out
+    dataset = dataset_ref(data)
+    train_config, overrides = _training(spec, seed)
+    wanted = list(spec.training.variants)
+    if "evaluate" in stages:
+        wanted += [v for v in baseline_variants([dataset]) if v not in wanted]
+    trained = train_variants([dataset], wanted, spec.profile, train_config, overrides, True, tracking)
+    for variant, (ref, hit) in trained.items():
+        lineage.record(f"train.{variant}", ref["run_id"], hit)
+    out["train"] = {v: {**ref, "cache_hit": hit} for v, (ref, hit) in trained.items()}
+    ours = trained["ours"][0]
+    if "evaluate" in stages:
+        baselines = {v: trained[v][0] for v in baseline_variants([dataset])}
+        result, hit = cached_call(evaluate_models, lambda r: Path(r["plot"]).is_file(), submit=submit,
+                                  ours={"model_uri": ours["model_uri"], "run_id": ours["run_id"]},
+                                  baselines=baselines, datasets=[dataset], train_config=train_config,
+                                  tracking=tracking)
+        lineage.record("evaluate", result["run_id"], hit)
+        out["evaluate"] = {**{k: result[k] for k in ("run_id", "methods", "gaps", "plot")}, "cache_hit": hit}
+    if "estimate" in stages:
+        objects, hit_objects = cached_call(held_out_objects, reference_ok_sha, dataset=dataset,
+                                           train_config=train_config, count=spec.estimation.objects)
+        e = spec.estimation
+        result, hit = estimate_file(ours["model_uri"], objects["path"], e.pushes, e.trials, seed, tracking)
+        lineage.record("estimate", result["run_id"], hit and hit_objects)
+        out["estimate"] = {"run_id": result["run_id"], "results": result["results"], "cache_hit": hit,
+                           "estimates": result["estimates"]}
+    if "discover" in stages:
+        out["discover"] = _discover(spec, material, ours["model_uri"], seed, tracking, lineage)
+    return out
+
+
+def reference_ok_sha(ref: dict) -> bool:
+    """A held-out object file still there with the recorded content."""
+    from adaptigraph.hashing import file_sha256
+
+    return Path(ref["path"]).is_file() and file_sha256(ref["path"]) == ref["sha256"]
+
+
+def _discover(spec: ExperimentSpec, material: str, model_uri: str, seed: int, tracking: dict,
+              lineage: Lineage) -> dict:
+    """Compare / diagnose (or the whole discover loop) for each of the spec's measurement files of `material`."""
+    from adaptigraph.episodes import EpisodeReader
+    from flows.discovery import compare, diagnose, discover
+
+    d, out = spec.discovery, {}
+    for m in d.measurements:
+        with EpisodeReader(m.path) as reader:
+            if reader.material != material:
+                continue
+        name = Path(m.path).name
+        common = dict(model=model_uri, measurements=m.path, pushes=d.pushes, trials=d.trials, seed=seed)
+        if d.mode == "compare":
+            result = compare(**common, tracking=tracking)
+        elif d.mode == "diagnose":
+            result = diagnose(**common, null_objects=d.null_objects, workers=spec.cluster.workers, tracking=tracking)
+        else:
+            result = discover(**common, profile=spec.profile, null_objects=d.null_objects,
+                              workers=spec.cluster.workers)
+        lineage.record(f"discover.{name}", result["run_id"], False)
+        out[name] = {k: result[k] for k in ("run_id", "answer", "ranking", "report", "summary") if k in result}
+    return out
+
+
+def _crown(client, parent: str, material: str) -> str | None:
+    """Alias `champion` on the best validated `ours` version of the material: the largest data profile,
+    then the lowest held-out rollout Chamfer with true φ; recorded on the sweep's parent run."""
+    from registry import get_material
+    from tasks.models import model_name
+
+    name = model_name(material, "ours")
+    profiles = get_material(material).profiles
+    best, best_key = None, None
+    for version in client.search_model_versions(f"name = '{name}'"):
+        metric = client.get_run(version.run_id).data.metrics.get("heldout.rollout_chamfer")
+        profile = version.tags.get("profile")
+        if metric is None or profile not in profiles:
+            continue
+        key = (-profiles[profile].episodes, metric)
+        if best_key is None or key < best_key:
+            best, best_key = version, key
+    if best is None:
+        return None
+    client.set_registered_model_alias(name, "champion", best.version)
+    uri = f"models:/{name}/{best.version}"
+    client.set_tag(parent, f"champion.{material}", uri)
+    return uri
+

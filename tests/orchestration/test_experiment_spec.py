@@ -1,0 +1,87 @@
+"""The experiment spec: the shipped examples validate; bad specs are rejected in one line naming the key."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from adaptigraph.experiment import (
+    SpecError,
+    downstream_of,
+    load_spec,
+    parse_spec,
+    upstream_of,
+)
+
+EXAMPLES = sorted((Path(__file__).parents[2] / "experiments").glob("*.yaml"))
+BASE = {"name": "t", "materials": ["rope"], "profile": "tiny"}
+
+
+def test_the_shipped_examples_validate():
+    names = {p.stem for p in EXAMPLES}
+    assert {"quick", "paper", "tiny"} <= names
+    for path in EXAMPLES:
+        spec = load_spec(path)
+        assert spec.materials == ["rope"] and spec.stages[0] == "generate"
+
+
+@pytest.mark.parametrize("change, where, words", [
+    ({"materials": ["rope", "ropes"]}, "materials", "unknown material 'ropes' (declared: rope)"),
+    ({"profile": "huge"}, "profile", "has no profile 'huge'"),
+    ({"training": {"epoch": 3}}, "training.epoch", "unknown key"),
+    ({"planning": {}}, "planning", "unknown key"),
+    ({"training": {"epochs": 0}}, "training.epochs", "greater than or equal to 1"),
+    ({"estimation": {"trials": 1}}, "estimation.trials", "greater than or equal to 2"),
+    ({"training": {"variants": ["separate_gnn"]}}, "training.variants", "must include 'ours'"),
+    ({"training": {"variants": ["ours", "gnn"]}}, "training.variants.1", "'gnn' is not allowed"),
+    ({"stages": ["generate", "planning"]}, "stages.1", "'planning' is not allowed"),
+    ({"stages": ["generate", "evaluate"]}, "stages", "'evaluate' needs train"),
+    ({"stages": ["generate", "train", "discover"]}, "stages", "needs discovery.measurements"),
+    ({"seeds": [0, 0]}, "seeds", "distinct"),
+    ({"cluster": {"scheduler": "localhost"}}, "cluster.scheduler", "not a scheduler address"),
+    ({"name": "a b"}, "name", "pattern"),
+])
+def test_a_bad_spec_names_the_key_and_the_rule(tmp_path, change, where, words):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**BASE, **change}))
+    with pytest.raises(SpecError) as err:
+        load_spec(path)
+    message = str(err.value)
+    assert "\n" not in message and message.startswith(f"spec {path}: {where}:"), message
+    assert words in message, message
+
+
+def test_unreadable_or_non_mapping_files_are_one_line_errors(tmp_path):
+    with pytest.raises(SpecError, match="cannot read"):
+        load_spec(tmp_path / "missing.yaml")
+    (tmp_path / "list.yaml").write_text("- rope\n")
+    with pytest.raises(SpecError, match="expected a mapping"):
+        load_spec(tmp_path / "list.yaml")
+    (tmp_path / "bad.yaml").write_text("name: [unclosed\n")
+    with pytest.raises(SpecError, match="not valid YAML"):
+        load_spec(tmp_path / "bad.yaml")
+
+
+def test_measurement_paths_resolve_against_the_spec_folder_and_must_exist(tmp_path):
+    (tmp_path / "m.h5").write_bytes(b"")
+    data = {**BASE, "stages": ["generate", "train", "discover"], "discovery": {"measurements": [{"path": "m.h5"}]}}
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
+    assert load_spec(tmp_path / "s.yaml").discovery.measurements[0].path == str(tmp_path / "m.h5")
+    data["discovery"]["measurements"].append({"path": "gone.h5"})
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(SpecError, match=r"discovery\.measurements\.1\.path: no such file"):
+        load_spec(tmp_path / "s.yaml")
+
+
+def test_stage_graph_upstream_and_what_a_refresh_reruns():
+    assert upstream_of("estimate") == ["generate", "train", "estimate"]
+    assert upstream_of("generate") == ["generate"]
+    assert downstream_of(["train"]) == {"train", "evaluate", "estimate", "discover"}
+    assert downstream_of(["estimate"]) == {"estimate"}
+    assert downstream_of(["generate"]) == {"generate", "train", "evaluate", "estimate", "discover"}
+
+
+def test_defaults_fill_a_minimal_spec():
+    spec = parse_spec(dict(BASE))
+    assert spec.seeds == [0] and spec.training.variants == ["ours", "separate_gnn"]
+    assert spec.stages == ["generate", "train", "evaluate", "estimate"] and spec.estimation.trials == 50
