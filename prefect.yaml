@@ -8,6 +8,43 @@ push: null
 pull: null
 
 deployments:
+  - name: sweep
+    description: Every stage of an experiment spec for every material and seed; cached stages are reused.
+    entrypoint: flows/sweep.py:sweep
+    parameters:
+      spec_file: experiments/quick.yaml   # relative to the worker's working directory (the project)
+    work_pool:
+      name: adaptigraph
+  - name: generate-stage
+    description: The generate stage of a spec alone.
+    entrypoint: flows/sweep.py:stage
+    parameters: {stage: generate, spec_file: experiments/quick.yaml}
+    work_pool:
+      name: adaptigraph
+  - name: train-stage
+    description: The train stage of a spec; its data come from the cache (generated when missing).
+    entrypoint: flows/sweep.py:stage
+    parameters: {stage: train, spec_file: experiments/quick.yaml}
+    work_pool:
+      name: adaptigraph
+  - name: evaluate-stage
+    description: The evaluate stage of a spec on cached data and models.
+    entrypoint: flows/sweep.py:stage
+    parameters: {stage: evaluate, spec_file: experiments/quick.yaml}
+    work_pool:
+      name: adaptigraph
+  - name: estimate-stage
+    description: The estimate stage of a spec on cached data and models.
+    entrypoint: flows/sweep.py:stage
+    parameters: {stage: estimate, spec_file: experiments/quick.yaml}
+    work_pool:
+      name: adaptigraph
+  - name: discover-stage
+    description: The discover stage of a spec (its discovery.measurements) on the cached model.
+    entrypoint: flows/sweep.py:stage
+    parameters: {stage: discover, spec_file: experiments/quick.yaml}
+    work_pool:
+      name: adaptigraph
   - name: generate
     description: Simulate (or reuse from cache) a data set for one material and profile.
     entrypoint: flows/generate.py:generate

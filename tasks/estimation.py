@@ -13,7 +13,7 @@ from prefect import task
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
 from tasks.caching import code_digest, code_policy
-from tasks.figures import DRAWING
+from tasks import figures  # the module, not its lock: tasks are pickled for Dask workers
 from tasks.progress import stage_logger
 from tasks.tracking import (
     flat,
@@ -44,7 +44,7 @@ def _log_episode(adaptation, names: list[str], parent: str, experiment: str) -> 
             mlflow.log_metrics({f"true.{n}": v for n, v in adaptation.truth.items()})
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "estimate.png")
-            with DRAWING:
+            with figures.DRAWING:
                 plot_estimate(e, names, path, adaptation.truth_normalized)
             mlflow.log_artifact(path)
 

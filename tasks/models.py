@@ -13,7 +13,7 @@ from prefect import task
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
 from tasks.caching import code_digest, code_policy
-from tasks.figures import DRAWING
+from tasks import figures  # the module, not its lock: tasks are pickled for Dask workers
 from tasks.progress import stage_logger
 from tasks.tracking import flat, log_json, register, run_place
 
@@ -75,7 +75,7 @@ def train_model(datasets: list[dict], variant: str, profile: str, train_config: 
                  "profile": profile, "run_id": run.info.run_id}
         path = save_model(result.model, folder / f"{'+'.join(materials)}-{variant}-{key}.pt", extra)
         with tempfile.TemporaryDirectory() as tmp:
-            with DRAWING:
+            with figures.DRAWING:
                 _loss_plot(result.history, Path(tmp) / "loss.png")
             mlflow.log_artifact(str(Path(tmp) / "loss.png"))
             bundle = Path(tmp) / "model"
@@ -122,7 +122,7 @@ def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict]
         results = project_home() / "results"
         results.mkdir(parents=True, exist_ok=True)
         plot_path = results / f"comparison-{run.info.run_id[:12]}.png"
-        with DRAWING:
+        with figures.DRAWING:
             comparison.plot(result, str(plot_path))
         mlflow.log_artifact(str(plot_path))
     methods = {name: {k: r["summary"][k] for k in ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")}

@@ -22,6 +22,8 @@ def experiment_id(name: str | None = EXPERIMENT) -> str:
     found = mlflow.get_experiment_by_name(name)
     if found is not None:
         return found.experiment_id
+    if os.environ["MLFLOW_TRACKING_URI"].startswith(("http://", "https://")):
+        return mlflow.create_experiment(name)  # a tracking server keeps artifacts where it is configured to
     return mlflow.create_experiment(name, artifact_location=(project_home() / "mlartifacts").as_uri())
 
 
