@@ -86,10 +86,16 @@ def test_refreshing_train_reruns_train_and_what_depends_on_it(first, spec):
     assert result["results"][KEY]["evaluate"]["methods"] == first["results"][KEY]["evaluate"]["methods"]
 
 
-def test_a_deleted_data_set_is_regenerated_with_the_same_bytes(first, spec):
+@pytest.mark.parametrize("damage", ["delete", "corrupt"])
+def test_a_deleted_or_corrupt_data_set_is_regenerated_with_the_same_bytes(first, spec, damage):
     path = Path(first["results"][KEY]["generate"]["path"])
     sha = file_sha256(path)
-    path.unlink()
+    if damage == "delete":
+        path.unlink()
+    else:
+        with open(path, "r+b") as fh:
+            fh.seek(2048)
+            fh.write(b"\0" * 64)
     result = run_spec(load_spec(spec), ["generate"])
     assert result["executed"] == [f"{KEY}.generate"] and file_sha256(path) == sha
 
@@ -122,3 +128,24 @@ def test_cli_rejects_a_bad_spec_before_anything_runs(tmp_path, capfd):
     assert main(["sweep", "--spec", str(bad)]) == 2
     err = capfd.readouterr().err.strip().splitlines()
     assert err == [f"adaptigraph sweep: error: spec {bad}: training.epoch: unknown key"]
+
+
+def test_a_server_that_is_down_is_named_in_one_line(tmp_path):
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]  # closed again: nothing listens there
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: down\nmaterials: [rope]\nprofile: tiny\n")
+    for variable, value, what in (("PREFECT_API_URL", f"http://127.0.0.1:{port}/api", "Prefect API"),
+                                  ("MLFLOW_TRACKING_URI", f"http://127.0.0.1:{port}", "MLflow tracking server")):
+        env = {**os.environ, variable: value, "ADAPTIGRAPH_HOME": str(tmp_path / "home")}
+        proc = subprocess.run([sys.executable, "-m", "adaptigraph.cli", "sweep", "--spec", str(spec)], env=env,
+                              capture_output=True, text=True, timeout=120)
+        lines = [line for line in proc.stderr.splitlines() if "error" in line]
+        assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
+        assert f"{what} at {value} could not be reached" in lines[0]
