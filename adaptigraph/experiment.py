@@ -13,7 +13,6 @@ import re
 from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -197,14 +196,10 @@ def parse_spec(data, source: str = "spec") -> ExperimentSpec:
 
 def load_spec(path: str | Path) -> ExperimentSpec:
     """Read and validate a spec file; relative measurement paths are resolved against its folder."""
+    from registry import read_yaml
+
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SpecError(f"spec {path}: cannot read ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise SpecError(f"spec {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    spec = parse_spec(data, f"spec {path}")
+    spec = parse_spec(read_yaml(path, "spec", SpecError), f"spec {path}")
     return resolve_paths(spec, path.resolve().parent)
 
 

@@ -41,14 +41,19 @@ def _one_line(err: ValidationError) -> str:
     return f"{where}: {first['msg']}{more}"
 
 
+def read_yaml(path: Path, label: str, error: type[Exception]):
+    """`yaml.safe_load` of a file; an unreadable file or bad YAML raises `error` in one line."""
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise error(f"{label} {path}: cannot read ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{label} {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+
+
 @functools.lru_cache(maxsize=8)
 def _load(path: Path, mtime_ns: int) -> Registry:
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise RegistryError(f"registry {path}: cannot read ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise RegistryError(f"registry {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    data = read_yaml(path, "registry", RegistryError)
     try:
         return Registry.model_validate(data)
     except ValidationError as exc:
