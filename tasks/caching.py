@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import importlib
+import importlib.util
 from pathlib import Path
 
 from prefect.cache_policies import INPUTS, TASK_SOURCE, CacheKeyFnPolicy, CachePolicy
@@ -15,8 +15,7 @@ def code_digest(*modules: str) -> str:
     """sha256 over the source of the named modules or packages (every .py file, in path order)."""
     digest = hashlib.sha256()
     for name in sorted(modules):
-        module = importlib.import_module(name)
-        origin = Path(module.__file__)
+        origin = Path(importlib.util.find_spec(name).origin)  # located, not imported: a cache hit needs no torch
         files = sorted(origin.parent.rglob("*.py")) if origin.name == "__init__.py" else [origin]
         for path in files:
             digest.update(str(path.relative_to(origin.parent)).encode())
