@@ -149,3 +149,23 @@ def test_a_server_that_is_down_is_named_in_one_line(tmp_path):
         lines = [line for line in proc.stderr.splitlines() if "error" in line]
         assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
         assert f"{what} at {value} could not be reached" in lines[0]
+
+
+def test_the_discover_stage_compares_each_measurement_file_under_the_sweep(first, spec, tmp_path):
+    from adaptigraph.discovery.measurements import write_measurements
+    from registry import get_material
+
+    measured, _ = write_measurements(get_material("rope"), {}, episodes=2, pushes=2, seed=5,
+                                     out=tmp_path / "control.h5", workers=1, progress=False)
+    data = yaml.safe_load(Path(spec).read_text())
+    data.update({"stages": ["generate", "train", "discover"],
+                 "discovery": {"measurements": [{"path": str(measured)}], "mode": "compare", "pushes": 1,
+                               "trials": 4}})
+    path = tmp_path / "discover.yaml"
+    path.write_text(yaml.safe_dump(data))
+    result = run_spec(load_spec(path), ["generate", "train", "discover"])
+    compared = result["results"][KEY]["discover"]["control.h5"]
+    assert f"{KEY}.discover.control.h5" in result["executed"]
+    run = MlflowClient().get_run(compared["run_id"])
+    assert run.data.tags["mlflow.parentRunId"] == result["run_id"] and run.data.tags["stage"] == "compare"
+    assert compared["summary"]["rollout_chamfer"] > 0
