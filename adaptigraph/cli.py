@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from adaptigraph.settings import check_servers, configure_environment
+from adaptigraph.settings import ServerUnreachable, check_servers, configure_environment
 
 
 class UsageError(ValueError):
@@ -55,6 +55,77 @@ def parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
 def parse_effects(items: list[str] | None) -> dict[str, float]:
     """`NAME=VALUE` items -> {name: value}."""
     return {name: _number(value, f"--effect {name}") for name, value in map(lambda i: _pair(i, "--effect"), items or [])}
+
+
+
+# ---- the embedded Prefect server ---------------------------------------------------------
+_SERVER: dict = {"process": None}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _die_with_parent() -> None:  # in the child, before exec: a SIGKILLed parent takes its server with it
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _start_flows() -> None:
+    """Ready the flows: with no Prefect server configured, start this run's own one (the project's
+    PREFECT_HOME database, API only, like Prefect's ephemeral mode) as a subprocess and import the flow
+    modules while it comes up, instead of one after the other (on 2 cores this takes ~7 s off every
+    command). In a process that has already imported Prefect (tests, scripts) its own ephemeral mode
+    is left to work as it does."""
+    if os.environ.get("PREFECT_API_URL") or "prefect" in sys.modules:
+        import flows.sweep  # noqa: F401
+        return
+    import subprocess
+    import urllib.request
+
+    url = f"http://127.0.0.1:{_free_port()}"
+    os.makedirs(os.environ["PREFECT_HOME"], exist_ok=True)
+    log = open(os.path.join(os.environ["PREFECT_HOME"], "embedded-server.log"), "ab")
+    _SERVER["process"] = subprocess.Popen(
+        [sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1", "--port", url.rsplit(":", 1)[1],
+         "--no-services", "--no-ui"], stdout=log, stderr=log, stdin=subprocess.DEVNULL,
+        env={**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}, preexec_fn=_die_with_parent)
+    log.close()
+    import atexit
+
+    atexit.register(_stop_server)  # registered before Prefect's own exit handlers, so it runs after them
+    os.environ["PREFECT_API_URL"] = f"{url}/api"  # before Prefect is imported: its settings read it then
+    import flows.sweep  # noqa: F401 - prefect, mlflow and the tasks, while the server starts
+    deadline = time.monotonic() + float(os.environ.get("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "90"))
+    while True:
+        try:
+            with urllib.request.urlopen(f"{url}/api/health", timeout=2) as response:
+                response.read()
+            return
+        except OSError:
+            if _SERVER["process"].poll() is not None or time.monotonic() > deadline:
+                raise ServerUnreachable(f"the embedded Prefect server did not start (log: "
+                                        f"{os.environ['PREFECT_HOME']}/embedded-server.log)") from None
+            time.sleep(0.2)
+
+
+def _stop_server() -> None:
+    process, _SERVER["process"] = _SERVER["process"], None
+    if process is not None and process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except Exception:  # noqa: BLE001 - TimeoutExpired, or interrupted while waiting
+            process.kill()
+            process.wait()
 
 
 # ---- subcommands --------------------------------------------------------------------------
@@ -99,6 +170,7 @@ def cmd_generate(args: argparse.Namespace) -> dict:
     resolve(args.material, args.profile, ranges, effects)  # fail fast, before Prefect starts
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
+    _start_flows()
     from flows.generate import generate
 
     ref = generate(material=args.material, profile=args.profile, seed=args.seed, out=args.out,
@@ -120,6 +192,7 @@ def cmd_train(args: argparse.Namespace) -> dict:
         raise UsageError(f"--variant {args.variant!r}: choose one of {', '.join(VARIANTS)}")
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs {args.epochs}: must be at least 1")
+    _start_flows()
     from flows.models import train
 
     ref = train(material=args.material, profile=args.profile, variant=args.variant, seed=args.seed,
@@ -137,6 +210,7 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
     from tasks.tracking import resolve_model
 
     load_model(resolve_model(args.model))  # fail fast on a bad reference or file, before Prefect starts
+    _start_flows()
     from flows.models import evaluate
 
     result = evaluate(model=args.model, progress=not args.no_progress)
@@ -163,6 +237,7 @@ def cmd_estimate(args: argparse.Namespace) -> dict:
     if args.trials is not None and args.trials < 2:
         raise UsageError(f"--trials {args.trials}: must be at least 2")
     _check_model_and_file(args.model, args.measurements)
+    _start_flows()
     from flows.estimation import estimate
 
     result = estimate(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
@@ -182,6 +257,7 @@ def cmd_estimate(args: argparse.Namespace) -> dict:
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
+    _start_flows()
     from flows.models import demo
 
     result = demo(material=args.material, profile=args.profile, progress=True)
@@ -230,6 +306,7 @@ def _sweep_payload(result: dict) -> dict:
 
 def cmd_sweep(args: argparse.Namespace) -> dict:
     spec, refresh = _spec_and_refresh(args)
+    _start_flows()
     from flows.sweep import run_spec
 
     result = run_spec(spec, list(spec.stages), refresh)
@@ -241,6 +318,7 @@ def cmd_run(args: argparse.Namespace) -> dict:
     from adaptigraph.experiment import upstream_of
 
     spec, refresh = _spec_and_refresh(args)
+    _start_flows()
     from flows.sweep import run_spec
 
     result = run_spec(spec, upstream_of(args.stage), refresh)
@@ -291,10 +369,20 @@ def cmd_measure(args: argparse.Namespace) -> dict:
 
 def cmd_compare(args: argparse.Namespace) -> dict:
     _check_measured(args)
+    known = {name: _number(value, f"--known {name}") for name, value in (_pair(k, "--known") for k in args.known or [])}
+    if known:
+        from adaptigraph.dynamics.io import load_model
+        from adaptigraph.episodes import validate_file
+        from adaptigraph.estimation.adapt import known_units
+        from tasks.tracking import resolve_model
+
+        model, _ = load_model(resolve_model(args.model))
+        known_units(model.config.material(validate_file(args.measurements)["material"]), known)
+    _start_flows()
     from flows.discovery import compare
 
     r = compare(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
-                seed=args.seed)
+                seed=args.seed, known=known or None)
     s, n = r["summary"], r["null_summary"]
     print(f"rollout Chamfer on the predicted pushes: {s['rollout_chamfer'] * 1e3:.1f} mm (null, the model's own test "
           f"data: {n['rollout_chamfer'] * 1e3:.1f} mm); one-step RMS {s['one_step_rms'] * 1e3:.2f} mm "
@@ -307,6 +395,7 @@ def cmd_compare(args: argparse.Namespace) -> dict:
 
 def cmd_diagnose(args: argparse.Namespace) -> dict:
     _check_measured(args)
+    _start_flows()
     from flows.discovery import diagnose
 
     r = diagnose(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
@@ -337,6 +426,7 @@ def cmd_add_effect(args: argparse.Namespace) -> dict:
 
 def cmd_discover(args: argparse.Namespace) -> dict:
     _check_measured(args)
+    _start_flows()
     from flows.discovery import discover
 
     r = discover(model=args.model, measurements=args.measurements, profile=args.profile, pushes=args.pushes,
@@ -412,6 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("compare", cmd_compare, "compare a model with measurements: errors vs the null, residual atlas, report")
     measured(p)
+    p.add_argument("--known", action="append", metavar="NAME=VALUE",
+                   help="hold a property at a known value (registry units) instead of estimating it per object")
     p = add("diagnose", cmd_diagnose, "rank the material's declared effects by how much of the mismatch each explains")
     measured(p)
     p.add_argument("--workers", type=int, help="simulation processes (default: one per core)")

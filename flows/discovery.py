@@ -53,8 +53,13 @@ def probe_settings() -> dict:
 
 @flow(name="compare")
 def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
-            parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
-    """Model vs measurements against the model's own null; HTML report and MLflow run."""
+            parent_run_id: str | None = None, tracking: dict | None = None,
+            known: dict[str, float] | None = None) -> dict:
+    """Model vs measurements against the model's own null; HTML report and MLflow run.
+
+    `known`: properties held at given values (registry units), e.g. an added rig effect at the value the
+    diagnosis fitted on all objects; the others are estimated per object.
+    """
     start = time.perf_counter()
     model = pinned_model(model)
     model_sha = file_sha256(resolve_model(model))
@@ -62,7 +67,7 @@ def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tria
     search = search_settings(trials, seed)
     null = null_comparison(model, model_sha, _model_dataset(info), info["train_config"], NULL_OBJECTS, pushes, search)
     result = compare_measurements(model, model_sha, _measurements(measurements), null, pushes, search,
-                                  parent_run_id=parent_run_id, tracking=tracking)
+                                  parent_run_id=parent_run_id, tracking=tracking, known=known or None)
     return {**result, "model_uri": model, "seconds": round(time.perf_counter() - start, 3)}
 
 
@@ -157,8 +162,12 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
                                        profile=profile, train_config=train_config, overrides=overrides,
                                        progress=progress)
             client.set_tag(parent_id, "lineage.train_after", trained["run_id"])
+            # the added effect is a property of the rig, shared by every measured object: hold it at the value
+            # the diagnosis fitted on all of them; each object's own properties are estimated as before
+            known = {found["answer"]: next(r["value"] for r in found["ranking"] if r["effect"] == found["answer"])}
+            client.log_param(parent_id, f"known.{found['answer']}", known[found["answer"]])
             after = compare(model=trained["model_uri"], measurements=measurements, pushes=pushes, trials=trials,
-                            seed=seed, parent_run_id=parent_id)
+                            seed=seed, parent_run_id=parent_id, known=known)
             client.set_tag(parent_id, "lineage.compare_after", after["run_id"])
             fall = 1.0 - after["summary"]["rollout_chamfer"] / before["summary"]["rollout_chamfer"]
             client.log_metric(parent_id, "after.rollout_chamfer", after["summary"]["rollout_chamfer"])
@@ -166,8 +175,9 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             plot = results_file(f"discover-{parent_id[:12]}.png")
             _before_after_plot(before, after, found["answer"], plot)
             client.log_artifact(parent_id, str(plot))
-            out.update({"added": added, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
-                        "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"]},
+            out.update({"added": added, "known": known, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
+                        "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"],
+                                  "estimates": after["estimates"]},
                         "error_fall": fall, "plot": str(plot)})
         else:
             client.set_tag(parent_id, "outcome", "no declared effect explains the mismatch")

@@ -88,8 +88,11 @@ CORRESPONDENCE_NOTE = ("These measurements have no particle correspondence: roll
 @task(name="compare_measurements", cache_policy=code_policy(*COMPARE_CODE, ignore=("parent_run_id", "tracking")),
       persist_result=True, result_serializer="json")
 def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, null: dict, pushes: int,
-                         search: dict, parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
+                         search: dict, parent_run_id: str | None = None, tracking: dict | None = None,
+                         known: dict[str, float] | None = None) -> dict:
     """Estimate φ on each episode's first pushes, predict all, stratify the residuals against the null.
+
+    `known` properties (registry units) are held at their values, the others estimated per object.
 
     Returns {run_id, report, results, summary, null_summary, flagged, estimates}.
     """
@@ -105,7 +108,7 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
     model.config.material(material)  # another material than the model knows: a clear error
     _check_tool(get_material(material), episodes, measurements["path"])
     comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
-                                  get_material(material).estimation.cost)
+                                  get_material(material).estimation.cost, known=known)
     null_comparison_ = load_comparison(null["path"])
     groups = atlas(comparison.residuals, null_comparison_.residuals)
     notes = [] if comparison.correspondence else [CORRESPONDENCE_NOTE]
@@ -115,7 +118,8 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
                           tags={"stage": "compare", "measurements": name, **parent}) as run:
         summary, null_summary = comparison.summary(), null_comparison_.summary(None)
         mlflow.log_params({"model": model_uri, "measurements": measurements["path"],
-                           "measurements.sha256": measurements["sha256"], "pushes": pushes, **flat("search", search)})
+                           "measurements.sha256": measurements["sha256"], "pushes": pushes, **flat("search", search),
+                           **flat("known", known or {})})
         mlflow.log_metrics({**{f"measured.{k}": v for k, v in summary.items() if isinstance(v, float)},
                             **{f"null.{k}": v for k, v in null_summary.items() if isinstance(v, float)},
                             "rollout_chamfer_ratio": summary["rollout_chamfer"] / null_summary["rollout_chamfer"],

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adaptigraph.dynamics.config import ModelInputError
 from adaptigraph.dynamics.learned import LearnedSimulator, denormalize_phi, normalize_phi
 from adaptigraph.episodes import Episode
 from adaptigraph.estimation.objective import Objective, Observations, observations
@@ -33,17 +34,62 @@ class Adaptation:
                 "truth_normalized": None if self.truth_normalized is None else self.truth_normalized.tolist()}
 
 
+def known_units(info, known: dict[str, float] | None) -> dict[int, float]:
+    """{property index: normalized value} of the properties whose values are known (registry units)."""
+    out = {}
+    for name, value in (known or {}).items():
+        if name not in info.properties:
+            raise ModelInputError(f"known property {name!r}: not a property of {info.name} "
+                                  f"(properties: {', '.join(info.properties)})")
+        i = info.properties.index(name)
+        out[i] = float(normalize_phi([info.scales[i]], [value])[0])
+    return out
+
+
+def _with_known(per_push, dims: int, known: dict[int, float]):
+    """An objective over the free properties only: the known ones are filled in at their values."""
+    free = [i for i in range(dims) if i not in known]
+
+    def full(candidates: np.ndarray) -> np.ndarray:
+        candidates = np.atleast_2d(candidates)
+        out = np.empty((len(candidates), dims))
+        out[:, free] = candidates
+        for i, v in known.items():
+            out[:, i] = v
+        return out
+
+    return (lambda c: per_push(full(c))), full, free
+
+
 def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int | None, config: SearchConfig,
-          cost: str = "chamfer", storage: str | None = None) -> Adaptation:
-    """Estimate φ on the first `pushes` pushes (all when None); errors before/after on the rest."""
+          cost: str = "chamfer", storage: str | None = None, known: dict[str, float] | None = None) -> Adaptation:
+    """Estimate φ on the first `pushes` pushes (all when None); errors before/after on the rest.
+
+    `known` holds properties whose values are known (registry units), e.g. a property of the rig shared
+    by every object, fitted once on all of them: they are held there and only the others are searched.
+    """
     info = model.config.material(material)
+    fixed = known_units(info, known)
     fit = observations(model, episode, material, pushes)
     rest = episode.pushes[len(fit.pushes):]
     check = Observations(episode.name, material, tuple(observations(
         model, Episode(episode.name, episode.tool, episode.tool_radius, rest), material).pushes)) if rest else fit
     objective = Objective(model, fit, cost)
-    estimate = search(objective.per_push, list(info.properties), config, storage=storage,
-                      study_name=f"{episode.name}" if storage else None)
+    per_push, full, free = _with_known(objective.per_push, len(info.properties), fixed)
+    if free:
+        estimate = search(per_push, [info.properties[i] for i in free], config, storage=storage,
+                          study_name=f"{episode.name}" if storage else None)
+    else:  # every property known: nothing to search, the estimate is the known values
+        costs = per_push(np.zeros((1, 0)))
+        estimate = Estimate(phi=np.zeros(0), cost=float(costs.mean()), mean=np.zeros(0), std=np.zeros(0),
+                            outside_training_range=False, at_domain_edge=False)
+    estimate.phi, estimate.mean = full(estimate.phi)[0], full(estimate.mean)[0]
+    estimate.std = full(estimate.std)[0]
+    for i in fixed:
+        estimate.std[i] = 0.0
+    estimate.trials = [(full(np.asarray(x))[0].tolist(), c) for x, c in estimate.trials]
+    if estimate.grid is not None:
+        estimate.grid = full(estimate.grid)
     checker = Objective(model, check, cost)
     before, after = checker(np.array([info.mean_phi(), estimate.phi]))
     values = denormalize_phi(info.scales, estimate.phi)

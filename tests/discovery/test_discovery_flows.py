@@ -135,13 +135,17 @@ def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_wha
     assert lineage["lineage.diagnose"] in {r.info.run_id for r in diagnosed}  # the earlier diagnosis, cached
     assert client.get_run(lineage["lineage.compare_after"]).data.tags["mlflow.parentRunId"] == out["run_id"]
     assert {"before.rollout_chamfer", "after.rollout_chamfer", "error_fall"} <= set(parent.data.metrics)
-    # the loop again, from the retrained model: tilt is a property now, nothing else is missing, and the
-    # comparison of that model with these measurements is the one already made (a cache hit, no new run)
+    # after adding, the tilt (a property of the table, shared by every object) is held at the diagnosed value
+    value = next(r["value"] for r in out["ranking"] if r["effect"] == "table_tilt")
+    assert out["known"] == {"table_tilt": value}
+    after_run = client.get_run(lineage["lineage.compare_after"])
+    assert float(after_run.data.params["known.table_tilt"]) == pytest.approx(value)
+    assert all(e["phi"]["table_tilt"] == pytest.approx(value) for e in out["after"]["estimates"].values())
+    # the loop again, from the retrained model: tilt is a property now and nothing else is missing
     argv[argv.index("--model") + 1] = out["after"]["model_uri"]
     code, again = run_json(capfd, argv)
     assert code == 0 and again["answer"] == "none" and again["after"] is None, again["ranking"]
     assert "table_tilt" not in {r["effect"] for r in again["ranking"]}
-    assert client.get_run(again["run_id"]).data.tags["lineage.compare_before"] == lineage["lineage.compare_after"]
 
 
 def test_compare_rejects_measurements_made_with_another_tool(setup, tmp_path, capfd):

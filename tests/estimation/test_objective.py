@@ -77,3 +77,16 @@ def test_a_push_shorter_than_the_history_is_rejected(model):
 def test_measurements_of_another_material_are_rejected(model):
     with pytest.raises(ModelInputError, match="knows no material 'box'"):
         observations(model, episode_from([synthetic_push(0)]), "box")
+
+
+def test_known_properties_are_held_and_only_the_others_searched(model):
+    from adaptigraph.dynamics.learned import normalize_phi
+
+    ep = episode_from([synthetic_push(s) for s in range(3)], properties={"stiffness": 1e-4})
+    info = model.config.material("rope")
+    held = adapt(model, ep, "rope", 2, SearchConfig(trials=6, batch=3, seed=0), known={"stiffness": 3e-4})
+    assert held.estimate.phi[0] == pytest.approx(normalize_phi(info.scales, [3e-4])[0])
+    assert held.properties["stiffness"] == pytest.approx(3e-4) and held.estimate.std[0] == 0.0
+    assert held.estimate.trials == []  # nothing left to search
+    with pytest.raises(ModelInputError, match="known property 'tilt': not a property of rope"):
+        adapt(model, ep, "rope", 2, SearchConfig(trials=6, batch=3, seed=0), known={"tilt": 0.1})
