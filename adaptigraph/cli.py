@@ -86,7 +86,7 @@ def _start_flows() -> None:
     command). In a process that has already imported Prefect (tests, scripts) its own ephemeral mode
     is left to work as it does."""
     if os.environ.get("PREFECT_API_URL") or "prefect" in sys.modules:
-        import flows.sweep  # noqa: F401
+        import flows.sweep
         return
     import subprocess
     import urllib.request

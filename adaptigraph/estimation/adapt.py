@@ -7,7 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from adaptigraph.dynamics.config import ModelInputError
-from adaptigraph.dynamics.learned import LearnedSimulator, denormalize_phi, normalize_phi
+from adaptigraph.dynamics.learned import (
+    LearnedSimulator,
+    denormalize_phi,
+    normalize_phi,
+)
 from adaptigraph.episodes import Episode
 from adaptigraph.estimation.objective import Objective, Observations, observations
 from adaptigraph.estimation.search import Estimate, SearchConfig, search
