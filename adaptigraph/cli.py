@@ -617,7 +617,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"adaptigraph {args.command}: error: {message}", file=sys.stderr)
         code, payload = 2, {"error": message}
     except BaseException as exc:
-        if not isinstance(exc, _interruptions()):
+        # a library may turn the KeyboardInterrupt our signal handler raised into its own error (taichi's
+        # import says "initialization failed"): after a signal, whatever unwinds is the interruption
+        if not isinstance(exc, _interruptions()) and not _RESULT["interrupted"]:
             raise
         _RESULT["interrupted"] = True
         print(f"adaptigraph {args.command}: interrupted; nothing partial was kept", file=sys.stderr)

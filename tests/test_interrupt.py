@@ -24,9 +24,12 @@ def test_kill_during_generation_then_rerun_regenerates(tmp_path):
 
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline and not (out_dir.exists() and any(out_dir.glob(".*.tmp-*"))):
-        time.sleep(0.1)
-    assert any(out_dir.glob(".*.tmp-*")), "generation never started writing"
+    def written() -> int:  # bytes in the temporary file; > 10 kB once the first episode is in
+        return max([p.stat().st_size for p in out_dir.glob(".*.tmp-*")] or [0]) if out_dir.exists() else 0
+
+    while time.time() < deadline and written() < 10_000 and proc.poll() is None:
+        time.sleep(0.05)
+    assert written() >= 10_000, "generation never started writing"
     proc.send_signal(signal.SIGTERM)
     stdout, _ = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "error" in json.loads(stdout)
