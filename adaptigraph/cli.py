@@ -305,23 +305,15 @@ def _sweep_payload(result: dict) -> dict:
 
 
 def cmd_sweep(args: argparse.Namespace) -> dict:
-    spec, refresh = _spec_and_refresh(args)
-    _start_flows()
-    from flows.sweep import run_spec
-
-    result = run_spec(spec, list(spec.stages), refresh)
-    _print_sweep(result)
-    return _sweep_payload(result)
-
-
-def cmd_run(args: argparse.Namespace) -> dict:
+    """`sweep` runs the spec's stages; `run STAGE` that stage and what it needs (from the cache)."""
     from adaptigraph.experiment import upstream_of
 
     spec, refresh = _spec_and_refresh(args)
     _start_flows()
     from flows.sweep import run_spec
 
-    result = run_spec(spec, upstream_of(args.stage), refresh)
+    stages = upstream_of(args.stage) if args.command == "run" else list(spec.stages)
+    result = run_spec(spec, stages, refresh)
     _print_sweep(result)
     return _sweep_payload(result)
 
@@ -337,15 +329,15 @@ def cmd_runs(args: argparse.Namespace) -> dict:
     return {**result, "plot": str(plot)}
 
 
-def _check_measured(args: argparse.Namespace) -> None:
-    """The arguments of compare/diagnose/discover, checked before Prefect starts."""
+def _check_measured(args: argparse.Namespace):
+    """The arguments of compare/diagnose/discover, checked before Prefect starts -> (model, material)."""
     if args.pushes < 1:
         raise UsageError(f"--pushes {args.pushes}: must be at least 1")
     if args.trials < 2:
         raise UsageError(f"--trials {args.trials}: must be at least 2")
     if getattr(args, "null_objects", 2) < 2:
         raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
-    _check_model_and_file(args.model, args.measurements)
+    return _check_model_and_file(args.model, args.measurements)
 
 
 def cmd_measure(args: argparse.Namespace) -> dict:
@@ -368,16 +360,12 @@ def cmd_measure(args: argparse.Namespace) -> dict:
 
 
 def cmd_compare(args: argparse.Namespace) -> dict:
-    _check_measured(args)
+    model, material = _check_measured(args)
     known = {name: _number(value, f"--known {name}") for name, value in (_pair(k, "--known") for k in args.known or [])}
     if known:
-        from adaptigraph.dynamics.io import load_model
-        from adaptigraph.episodes import validate_file
         from adaptigraph.estimation.adapt import known_units
-        from tasks.tracking import resolve_model
 
-        model, _ = load_model(resolve_model(args.model))
-        known_units(model.config.material(validate_file(args.measurements)["material"]), known)
+        known_units(model.config.material(material), known)
     _start_flows()
     from flows.discovery import compare
 
@@ -521,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("sweep", cmd_sweep, "every stage of an experiment spec, for every material and seed (cached stages reused)")
     p.add_argument("--spec", required=True, help="an experiment spec (YAML), e.g. experiments/quick.yaml")
     p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")
-    p = add("run", cmd_run, "one stage of an experiment spec; its upstream stages come from the cache")
+    p = add("run", cmd_sweep, "one stage of an experiment spec; its upstream stages come from the cache")
     p.add_argument("stage", choices=["generate", "train", "evaluate", "estimate", "discover"])
     p.add_argument("--spec", required=True, help="an experiment spec (YAML)")
     p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")

@@ -210,7 +210,7 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
         lineage.record("evaluate", result["run_id"], hit)
         out["evaluate"] = {**{k: result[k] for k in ("run_id", "methods", "gaps", "plot")}, "cache_hit": hit}
     if "estimate" in stages:
-        objects, hit_objects = cached_call(held_out_objects, reference_ok_sha, dataset=dataset,
+        objects, hit_objects = cached_call(held_out_objects, reference_ok, dataset=dataset,
                                            train_config=train_config, count=spec.estimation.objects)
         e = spec.estimation
         result, hit = estimate_file(ours["model_uri"], objects["path"], e.pushes, e.trials, seed, tracking)
@@ -220,13 +220,6 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
     if "discover" in stages:
         out["discover"] = _discover(spec, material, ours["model_uri"], seed, tracking, lineage)
     return out
-
-
-def reference_ok_sha(ref: dict) -> bool:
-    """A held-out object file still there with the recorded content."""
-    from adaptigraph.hashing import file_sha256
-
-    return Path(ref["path"]).is_file() and file_sha256(ref["path"]) == ref["sha256"]
 
 
 def _discover(spec: ExperimentSpec, material: str, model_uri: str, seed: int, tracking: dict,

@@ -26,9 +26,10 @@ def _simulation_key(context, parameters: dict) -> str:
 
 
 def reference_ok(ref: dict) -> bool:
-    """True when the referenced file still exists with the recorded content."""
+    """True when the referenced file still exists with the recorded content (and size, when recorded)."""
     path = Path(ref["path"])
-    return path.is_file() and path.stat().st_size == ref["size"] and file_sha256(path) == ref["sha256"]
+    return (path.is_file() and path.stat().st_size == ref.get("size", path.stat().st_size)
+            and file_sha256(path) == ref["sha256"])
 
 
 @task(name="generate_data",
