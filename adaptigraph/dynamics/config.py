@@ -69,6 +69,10 @@ class ModelConfig:
     layer_norm: bool = True  # LayerNorm after encoder and processor MLPs: stabler long rollouts
     global_context: bool = True  # a per-graph mean of the latents is fed back to every vertex at every step:
     # stiff ropes move as one piece; without it the stiff quartile's rollouts were the worst (measured)
+    rigid_motion: bool = True  # each object's step is a planar rigid motion of the whole object (a
+    # translation in the table plane and a turn about its centroid, decoded from the graph's mean
+    # latent) plus a per-particle deformation: a stiff rope moves almost rigidly. Measured at quick (20
+    # epochs, 40 test ropes): stiffness rank correlation of the estimates 0.86 with it, 0.79 without
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)
 
@@ -98,6 +102,7 @@ class ModelConfig:
             materials.append(MaterialInfo(**m))
         norm = Normalization(**data.pop("normalization"))
         data.setdefault("global_context", False)  # files written before the option existed
+        data.setdefault("rigid_motion", False)
         return cls(materials=tuple(materials), normalization=norm, **data)
 
 
@@ -128,6 +133,7 @@ VARIANTS = {
 PROFILES = {
     "tiny": (TrainConfig(epochs=1, batch_size=8), {"hidden": 16, "propagation_steps": 1, "mlp_layers": 1}),  # tests
     "small": (TrainConfig(epochs=6), {"hidden": 24, "propagation_steps": 2, "mlp_layers": 1}),  # discovery tests
-    "quick": (TrainConfig(epochs=8, threads=1), {}),  # ~10 min; two variants train side by side, a core each
+    "quick": (TrainConfig(epochs=20, threads=1), {}),  # ~21 min; two variants train side by side, a core each
+    # (at 8 epochs the validation loss was still falling by ~7% an epoch: 3.14 at 8, 2.06 at 20)
     "paper": (TrainConfig(epochs=30, threads=1), {}),  # ~2 h per model, two side by side
 }

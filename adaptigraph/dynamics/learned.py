@@ -64,7 +64,7 @@ class LearnedSimulator(nn.Module):
         self.slots = {slot: i for i, slot in enumerate(config.property_slots)}
         self.network = GraphNetwork(self.node_features, self.edge_features, config.hidden,
                                     config.propagation_steps, config.mlp_layers, config.layer_norm,
-                                    config.global_context)
+                                    config.global_context, 3 * config.rigid_motion)
 
     # ---- features ---------------------------------------------------------------------------
     @property
@@ -130,9 +130,26 @@ class LearnedSimulator(nn.Module):
         """Predicted object positions one step ahead, [No, 3] m; the tool moves to `tools_next` [Mt, 3]."""
         receivers, senders, tool_edge = self.edges(state)
         nodes, edges, graph_of = self.features(state, tools_next, receivers, senders, tool_edge)
-        out = self.network(nodes, edges, receivers, senders, graph_of if self.config.global_context else None)
-        out = out[: state.objects.shape[1]]
+        need_graphs = self.config.global_context or self.config.rigid_motion
+        out = self.network(nodes, edges, receivers, senders, graph_of if need_graphs else None)
+        if self.config.rigid_motion:
+            out, motion = out
+            out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion, graph_of[: state.objects.shape[1]])
+        else:
+            out = out[: state.objects.shape[1]]
         return state.objects[-1] + out * self.config.normalization.velocity
+
+    def rigid_displacement(self, state: State, motion: torch.Tensor, graph_of: torch.Tensor) -> torch.Tensor:
+        """[No, 3] per object particle, in displacement units: each graph's translation (x, y) plus its turn
+        about its object's centroid. motion: [G, 3] = (dx, dy) in displacement units and the turn, whose
+        unit moves a particle one edge-length scale away from the centroid by one displacement unit."""
+        norm = self.config.normalization
+        objects = state.objects[-1]  # float64: arms from the centroid, exact under any shift
+        counts = torch.tensor(state.object_counts, dtype=objects.dtype).clamp_min(1.0)
+        centroid = torch.zeros(len(counts), 3, dtype=objects.dtype).index_add_(0, graph_of, objects) / counts[:, None]
+        r = (objects - centroid[graph_of]) / norm.position
+        m = motion.to(objects.dtype)[graph_of]
+        return torch.stack([m[:, 0] - m[:, 2] * r[:, 1], m[:, 1] + m[:, 2] * r[:, 0], torch.zeros_like(m[:, 0])], dim=1)
 
     def rollout(self, state: State, tools_future: torch.Tensor) -> torch.Tensor:
         """Autoregressive prediction along a known tool path.
@@ -149,15 +166,15 @@ class LearnedSimulator(nn.Module):
             state = state.advanced(nxt, tools_next)
         return torch.stack(out)
 
-    def final_states(self, state: State, tools_future: torch.Tensor, steps: list[int]) -> list[torch.Tensor]:
-        """Each graph's predicted object positions after its own number of steps, [N_g, 3] m per graph.
+    def trajectories(self, state: State, tools_future: torch.Tensor, steps: list[int]) -> list[torch.Tensor]:
+        """Each graph's predicted object positions at each of its own steps, [S_g, N_g, 3] m per graph.
 
         Graphs must come longest first (`steps` non-increasing); a graph leaves the batch once it has
         its outcome, so pushes of different lengths roll out together without stepping padded tool paths.
         """
         if any(a < b for a, b in zip(steps, steps[1:])):
-            raise ValueError("final_states needs the graphs ordered by non-increasing step count")
-        out: list[torch.Tensor | None] = [None] * len(steps)
+            raise ValueError("trajectories needs the graphs ordered by non-increasing step count")
+        out: list[list[torch.Tensor]] = [[] for _ in steps]
         tool_end = np.cumsum(state.tool_counts)
         for s, tools_next in enumerate(tools_future[: max(steps, default=0)]):
             active = sum(n > s for n in steps)
@@ -166,7 +183,11 @@ class LearnedSimulator(nn.Module):
             nxt = self.step(state, tools_next)
             starts = np.concatenate([[0], np.cumsum(state.object_counts)])
             for g in range(active):
-                if steps[g] == s + 1:
-                    out[g] = nxt[starts[g]:starts[g + 1]]
+                out[g].append(nxt[starts[g]:starts[g + 1]])
             state = state.advanced(nxt, tools_next)
-        return out
+        return [torch.stack(t) if t else state.objects[-1][:0][None] for t in out]
+
+    def final_states(self, state: State, tools_future: torch.Tensor, steps: list[int]) -> list[torch.Tensor]:
+        """Each graph's predicted object positions after its own number of steps, [N_g, 3] m per graph
+        (graphs longest first, as for `trajectories`)."""
+        return [t[-1] for t in self.trajectories(state, tools_future, steps)]

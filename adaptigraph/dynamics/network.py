@@ -77,22 +77,29 @@ class GraphNetwork(nn.Module):
 
     Shapes:
         nodes [V, node_features], edges [E, edge_features], receivers/senders [E],
-        graph_of [V] (the graph of each vertex; needed with global context) -> [V, 3]
+        graph_of [V] (the graph of each vertex; needed with global context or graph outputs) -> [V, 3],
+        and with graph outputs also [G, graph_outputs] decoded from each graph's mean latent
     """
 
     def __init__(self, node_features: int, edge_features: int, hidden: int, steps: int, layers: int,
-                 layer_norm: bool, global_context: bool = False):
+                 layer_norm: bool, global_context: bool = False, graph_outputs: int = 0):
         super().__init__()
         self.node_encoder = mlp(node_features, hidden, hidden, layers, layer_norm)
         self.edge_encoder = mlp(edge_features, hidden, hidden, layers, layer_norm)
         self.steps = nn.ModuleList(Propagation(hidden, layers, layer_norm, global_context) for _ in range(steps))
         self.decoder = mlp(hidden, hidden, 3, layers, layer_norm=False)
+        # optional per-graph outputs decoded from the mean latent of each graph (e.g. a rigid motion)
+        self.graph_decoder = mlp(hidden, hidden, graph_outputs, layers, layer_norm=False) if graph_outputs else None
 
-    def forward(self, nodes, edges, receivers, senders, graph_of=None) -> torch.Tensor:
+    def forward(self, nodes, edges, receivers, senders, graph_of=None):
+        """[V, 3] per vertex; with graph outputs, also [G, graph_outputs] per graph."""
         v, e = self.node_encoder(nodes), self.edge_encoder(edges)
         size = None
         if graph_of is not None:
             size = torch.bincount(graph_of).to(v.dtype).clamp_min(1.0)
         for step in self.steps:
             v, e = step(v, e, receivers, senders, graph_of, size)
-        return self.decoder(v)
+        if self.graph_decoder is None:
+            return self.decoder(v)
+        pooled = torch.zeros(len(size), v.shape[1], dtype=v.dtype).index_add_(0, graph_of, v) / size[:, None]
+        return self.decoder(v), self.graph_decoder(pooled)

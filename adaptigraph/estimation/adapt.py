@@ -24,7 +24,8 @@ class Adaptation:
     estimate: Estimate
     truth: dict[str, float] | None  # the file's properties, when it has them
     truth_normalized: np.ndarray | None
-    error_before: float  # mean final-state cost on the check pushes with the training-mean φ
+    error_before: float  # mean final-state cost on the check pushes with the training-mean φ (the
+    # evaluation's rollout metric, whatever outcome the search fits)
     error_after: float  # ... with the estimated φ
     checked_on: str  # "held-out pushes" or "estimation pushes" (when the episode has no others)
 
@@ -94,7 +95,7 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
     estimate.trials = [(full(np.asarray(x))[0].tolist(), c) for x, c in estimate.trials]
     if estimate.grid is not None:
         estimate.grid = full(estimate.grid)
-    checker = Objective(model, check, cost)
+    checker = Objective(model, check, cost, outcome="final")  # the evaluation's rollout metric
     before, after = checker(np.array([info.mean_phi(), estimate.phi]))
     values = denormalize_phi(info.scales, estimate.phi)
     truth = ({k: episode.properties[k] for k in info.properties}

@@ -29,7 +29,7 @@ def test_prediction_shifts_exactly_with_its_input(model):
                   state.materials, state.phi)
     with torch.no_grad():
         a, b = model.rollout(state, futures), model.rollout(moved, futures + shift)
-    assert torch.allclose(b - shift, a, atol=1e-9, rtol=0)
+    assert torch.allclose(b - shift, a, atol=1e-8, rtol=0)  # 10 nm: float32 features (see the rigid-motion test)
     assert (a - state.objects[-1]).abs().max() > 1e-6  # the model does predict motion
 
 
@@ -160,3 +160,43 @@ def test_fused_message_passing_equals_the_textbook_formula_and_its_gradients():
     for a, b in zip(got, want):
         torch.testing.assert_close(a, b)
     assert torch.autograd.gradcheck(lambda v, e: step(v, e, receivers, senders, graph_of, size), (v, e))
+
+
+@pytest.mark.parametrize("rigid", [True, False])
+def test_rigid_motion_keeps_translation_equivariance_batching_and_phi_sensitivity(rigid):
+    torch.manual_seed(1)
+    m = LearnedSimulator(tiny_config(rigid_motion=rigid)).eval()
+    windows = Windows(PUSHES, m, ahead=2)
+    state, futures, _ = windows.batch([0, 9, 17])
+    shift = torch.tensor([0.3, -0.2, 0.01], dtype=torch.float64)
+    moved = State(state.objects + shift, state.tools + shift, state.object_counts, state.tool_counts,
+                  state.materials, state.phi)
+    with torch.no_grad():
+        a, b = m.rollout(state, futures), m.rollout(moved, futures + shift)
+        alone = torch.cat([m.rollout(*windows.batch([w])[:2]) for w in (0, 9, 17)], dim=1)
+        other = m.rollout(State(state.objects, state.tools, state.object_counts, state.tool_counts, state.materials,
+                                state.phi + 0.5), futures)
+    # 10 nm: the float64 arms from the centroid differ in their last bits after a shift, which can flip a
+    # float32 rounding of the next step's features
+    assert torch.allclose(b - shift, a, atol=1e-8, rtol=0)
+    assert torch.allclose(alone, a, atol=1e-6, rtol=0)
+    assert (other - a).abs().max() > 1e-6
+
+
+def test_the_rigid_part_of_a_step_is_a_planar_rigid_motion_about_the_centroid():
+    """With the per-particle decoder silenced, each object moves as a first-order rigid motion in the
+    table plane: one translation, and the rest perpendicular to the arm from its centroid."""
+    torch.manual_seed(2)
+    m = LearnedSimulator(tiny_config(rigid_motion=True)).eval()
+    with torch.no_grad():
+        for p in m.network.decoder.parameters():
+            p.zero_()
+        state, futures, _ = Windows(PUSHES, m, ahead=1).batch([0, 9])
+        d = m.step(state, futures[0]) - state.objects[-1]
+    n = state.object_counts[0]
+    for part, pos in ((d[:n], state.objects[-1][:n]), (d[n:], state.objects[-1][n:])):
+        assert part[:, 2].abs().max() == 0.0  # nothing leaves the table plane
+        r = pos - pos.mean(dim=0)
+        turn = part - part.mean(dim=0)  # the mean of a turn about the centroid is zero
+        assert torch.allclose((turn * r).sum(dim=1), torch.zeros(n, dtype=d.dtype), atol=1e-15)
+        assert part.abs().max() > 1e-6

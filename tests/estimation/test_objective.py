@@ -38,23 +38,62 @@ def test_costs_are_batched_per_candidate_and_push(model):
     assert np.allclose(objective(np.array([[0.2]])), costs[0].mean())
 
 
-def test_pushes_of_different_lengths_cost_what_each_push_alone_costs(model):
-    """Finished pushes leave the batch; each cost equals a single-push rollout read at its own last step."""
+@pytest.mark.parametrize("outcome", ["trajectory", "final"])
+def test_pushes_of_different_lengths_cost_what_each_push_alone_costs(model, outcome):
+    """Finished pushes leave the batch; each cost equals a single-push rollout scored along its own steps
+    (trajectory: the Chamfer of every step, averaged) or at its own last step (final)."""
     from adaptigraph.dynamics.windows import start_state
     from adaptigraph.metrics import chamfer
 
     ep = episode_from([synthetic_push(1, steps=3), synthetic_push(2, steps=6), synthetic_push(3, steps=4)])
     obs = observations(model, ep, "rope")
     candidates = np.array([[0.1], [0.8]])
-    costs = Objective(model, obs).per_push(candidates)
+    costs = Objective(model, obs, outcome=outcome).per_push(candidates)
     for b, unit_phi in enumerate(candidates):
         for j, push in enumerate(obs.pushes):
             state, tools = start_state(model, [push], ["rope"], [unit_phi])
             with torch.no_grad():
-                final = model.rollout(state, tools)[push.steps - 1]
-            alone = float(chamfer(final, torch.from_numpy(push.object[-1].astype(np.float64))))
+                path = model.rollout(state, tools)
+            per_step = [float(chamfer(path[k], torch.from_numpy(push.object[k + 1].astype(np.float64))))
+                        for k in range(push.steps)]
+            alone = per_step[-1] if outcome == "final" else np.mean(per_step)
             assert costs[b, j] == pytest.approx(alone, rel=1e-6)
     assert len({p.steps for p in obs.pushes}) == 3
+
+
+def test_the_steps_outcome_averages_short_rollouts_from_every_observed_step(model):
+    """Each push costs the mean, over its start steps t, of the distance after each of the next `horizon`
+    steps predicted from the observed history at t: the same as one window rolled out alone."""
+    from adaptigraph.dynamics.learned import State
+    from adaptigraph.dynamics.windows import history
+    from adaptigraph.metrics import chamfer
+
+    ep = episode_from([synthetic_push(1, steps=3), synthetic_push(2, steps=5)])
+    obs = observations(model, ep, "rope")
+    objective = Objective(model, obs, outcome="steps", horizon=2)
+    candidates = np.array([[0.1], [0.8]])
+    costs = objective.per_push(candidates)
+    h = model.config.history
+    for b, unit_phi in enumerate(candidates):
+        for j, push in enumerate(obs.pushes):
+            per_window = []
+            for t in range(push.steps - 1):
+                state = State(torch.from_numpy(history(push.object, t, h)), torch.from_numpy(history(push.tool, t, h)),
+                              [push.object.shape[1]], [push.tool.shape[1]], ["rope"],
+                              torch.from_numpy(model.phi_slots("rope", unit_phi)[None]))
+                with torch.no_grad():
+                    pred = model.rollout(state, torch.from_numpy(push.tool[t + 1:t + 3]))
+                per_window.append(np.mean([float(chamfer(pred[k], torch.from_numpy(push.object[t + 1 + k])))
+                                           for k in range(2)]))
+            assert costs[b, j] == pytest.approx(np.mean(per_window), rel=1e-6)
+    assert not np.allclose(costs[0], costs[1])
+    assert Objective(model, obs, outcome="steps", horizon=9).horizon == 3  # no longer than the shortest push
+
+
+def test_an_unknown_outcome_is_rejected(model):
+    obs = observations(model, episode_from([synthetic_push(0)]), "rope")
+    with pytest.raises(ModelInputError, match="unknown push outcome 'middle'"):
+        Objective(model, obs, outcome="middle")
 
 
 def test_first_k_pushes_are_used_and_the_rest_checks(model):
