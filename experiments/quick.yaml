@@ -2,7 +2,7 @@
 # trained side by side, the held-out comparison, and stiffness estimated on 12 held-out ropes.
 #   adaptigraph sweep --spec experiments/quick.yaml
 name: rope-quick
-description: quick rope sweep (about 20 minutes on 2 cores)
+description: quick rope sweep (about 25 minutes on 2 cores)
 materials: [rope]
 profile: quick
 seeds: [0]
