@@ -185,9 +185,4 @@ class LearnedSimulator(nn.Module):
             for g in range(active):
                 out[g].append(nxt[starts[g]:starts[g + 1]])
             state = state.advanced(nxt, tools_next)
-        return [torch.stack(t) if t else state.objects[-1][:0][None] for t in out]
-
-    def final_states(self, state: State, tools_future: torch.Tensor, steps: list[int]) -> list[torch.Tensor]:
-        """Each graph's predicted object positions after its own number of steps, [N_g, 3] m per graph
-        (graphs longest first, as for `trajectories`)."""
-        return [t[-1] for t in self.trajectories(state, tools_future, steps)]
+        return [torch.stack(t) for t in out]

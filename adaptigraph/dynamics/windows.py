@@ -104,16 +104,22 @@ class Windows:
 
 
 def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: list[str],
-                unit_phis: list[np.ndarray]) -> tuple[State, torch.Tensor]:
-    """The batch of pushes at their first step, and the tool path ahead [S, Mt, 3] (equal S for all).
+                unit_phis: list[np.ndarray], starts: list[int] | None = None,
+                ahead: int | None = None) -> tuple[State, torch.Tensor]:
+    """The batch of pushes at a step (their first by default), and the tool path ahead [S, Mt, 3].
 
     Args:
         unit_phis: per push the normalized properties of its material.
+        starts: per push the step the window starts from (its observed history up to there).
+        ahead: tool steps returned (default: the rest of each push, which must then be equally long).
     """
     h = model.config.history
+    starts = starts or [0] * len(pushes)
     cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=-2).astype(np.float64))  # noqa: E731
     phi = np.stack([model.phi_slots(m, u) for m, u in zip(materials, unit_phis)])
-    state = State(cat([history(p.object, 0, h) for p in pushes]), cat([history(p.tool, 0, h) for p in pushes]),
+    state = State(cat([history(p.object, t, h) for p, t in zip(pushes, starts)]),
+                  cat([history(p.tool, t, h) for p, t in zip(pushes, starts)]),
                   [p.object.shape[1] for p in pushes], [p.tool.shape[1] for p in pushes], list(materials),
                   torch.from_numpy(phi))
-    return state, cat([p.tool[1:] for p in pushes])
+    end = lambda t: None if ahead is None else t + 1 + ahead  # noqa: E731
+    return state, cat([p.tool[t + 1:end(t)] for p, t in zip(pushes, starts)])

@@ -11,9 +11,9 @@ import numpy as np
 import torch
 
 from adaptigraph.dynamics.config import ModelInputError
-from adaptigraph.dynamics.learned import LearnedSimulator, State
+from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.dynamics.steps import PushSteps, cut_push
-from adaptigraph.dynamics.windows import history, start_state
+from adaptigraph.dynamics.windows import start_state
 from adaptigraph.episodes import Episode
 from adaptigraph.metrics import chamfer, mse
 
@@ -103,23 +103,19 @@ class Objective:
 
     def _steps(self, candidates: np.ndarray) -> np.ndarray:
         """Every (push, start step, candidate) is one graph of a single batched `horizon`-step rollout."""
-        k, h, model = self.horizon, self.model.config.history, self.model
-        objects, tools, futures, targets, phis, blocks = [], [], [], [], [], []
-        for p in self.obs.pushes:
-            starts = range(p.steps - k + 1)
-            blocks.append((len(candidates), len(starts), p.object.shape[1]))
-            for b in range(len(candidates)):
-                for t in starts:
-                    objects.append(history(p.object, t, h)), tools.append(history(p.tool, t, h))
-                    futures.append(p.tool[t + 1:t + 1 + k]), targets.append(p.object[t + 1:t + 1 + k])
-                    phis.append(model.phi_slots(self.obs.material, candidates[b]))
-        cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=1).astype(np.float64))  # noqa: E731
-        state = State(cat(objects), cat(tools), [o.shape[1] for o in objects], [t.shape[1] for t in tools],
-                      [self.obs.material] * len(objects), torch.from_numpy(np.stack(phis)))
+        k = self.horizon
+        windows = [(j, b, t) for j, p in enumerate(self.obs.pushes) for b in range(len(candidates))
+                   for t in range(p.steps - k + 1)]
+        pushes = [self.obs.pushes[j] for j, _, _ in windows]
         with torch.no_grad():
-            pred = model.rollout(state, cat(futures))  # [k, all particles, 3]
-        truth, out, at = cat(targets), np.zeros((len(candidates), len(self.obs.pushes))), 0
-        for j, (nb, nt, n) in enumerate(blocks):
+            state, tools = start_state(self.model, pushes, [self.obs.material] * len(windows),
+                                       [candidates[b] for _, b, _ in windows], [t for _, _, t in windows], k)
+            pred = self.model.rollout(state, tools)  # [k, all particles, 3]
+        truth = torch.from_numpy(np.concatenate([p.object[t + 1:t + 1 + k] for p, (_, _, t) in zip(pushes, windows)],
+                                                axis=1).astype(np.float64))
+        out, at = np.zeros((len(candidates), len(self.obs.pushes))), 0
+        for j, p in enumerate(self.obs.pushes):  # windows come push by push, candidate-major within a push
+            nb, nt, n = len(candidates), p.steps - k + 1, p.object.shape[1]
             size = nb * nt * n
             d = self.distance(pred[:, at:at + size].reshape(k, nb, nt, n, 3), truth[:, at:at + size].reshape(k, nb, nt, n, 3))
             out[:, j] = d.mean(dim=(0, 2)).numpy()
