@@ -42,6 +42,9 @@ def observations(model: LearnedSimulator, episode: Episode, material: str, first
 
 OUTCOMES = ("steps", "trajectory", "final")
 HORIZON = 2  # model steps predicted from each observed step by the "steps" outcome
+CHUNK_VERTICES = 4096  # vertices per batched rollout: candidates are evaluated a few at a time, so the
+# network's [edges, hidden] buffers stay in cache. On 2 cores a 40-candidate grid of 5 rope pushes
+# took 4.1 s as one batch of 46k vertices and 3.0 s in chunks of ~2.3k (measured)
 
 
 class Objective:
@@ -82,7 +85,12 @@ class Objective:
     def per_push(self, candidates: np.ndarray) -> np.ndarray:
         """[B, J] cost of each candidate (normalized φ, [B, P]) on each push."""
         candidates = np.atleast_2d(np.asarray(candidates, np.float64))
-        out = self._steps(candidates) if self.outcome == "steps" else self._rollouts(candidates)
+        evaluate = self._steps if self.outcome == "steps" else self._rollouts
+        windows = sum(p.steps - self.horizon + 1 for p in self.obs.pushes) if self.outcome == "steps" else len(self.obs.pushes)
+        vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in self.obs.pushes) / len(self.obs.pushes) * windows
+        size = max(1, int(CHUNK_VERTICES // vertices))  # candidates per rollout
+        out = np.concatenate([evaluate(candidates[i:i + size]) for i in range(0, len(candidates), size)]
+                             or [np.zeros((0, len(self.obs.pushes)))])
         self.evaluations += len(candidates)
         return out
 

@@ -19,7 +19,10 @@ EDGE = 0.02  # an estimate within this (normalized) distance of the domain's edg
 @dataclass(frozen=True)
 class SearchConfig:
     trials: int = 50  # objective evaluations (the original: 50 calls)
-    batch: int = 10  # candidates asked, evaluated in one rollout, then told together
+    batch: int = 10  # candidates asked, evaluated in one rollout, then told together (CMA-ES, TPE, random)
+    gp_batch: int = 1  # ... for the GP after its startup grid: with trials pending its q-batch acquisition
+    # costs ~3x a sequential ask (10 asks: 1.2 s in batches of 10, 0.38 s one at a time, measured), while
+    # the model evaluates a few candidates at a time anyway (see objective.CHUNK_VERTICES)
     startup: int = 40  # space-filling trials before the GP (the original: 20 of 50); for one property the belief
     # grid itself, so its evaluations serve both the search and the belief. On a CPU one batched rollout of
     # the grid costs less than the GP's asks (~65 ms each), so most of the budget goes to the grid
@@ -88,7 +91,9 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     started = time.perf_counter()
     low, high = -config.extension, 1.0 + config.extension
-    study = optuna.create_study(direction="minimize", sampler=make_sampler(config, len(names)), storage=storage,
+    sampler = make_sampler(config, len(names))
+    batch = config.gp_batch if isinstance(sampler, optuna.samplers.GPSampler) else config.batch
+    study = optuna.create_study(direction="minimize", sampler=sampler, storage=storage,
                                 study_name=study_name, load_if_exists=False)
     if len(names) == 1 and config.startup:  # a regular grid covers one property better than random draws
         for value in np.linspace(low, high, min(config.startup, config.trials)):
@@ -109,7 +114,7 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
 
     while len(trials) < config.trials:
         # for one property the first batch is the whole startup grid: one batched rollout evaluates it
-        size = config.startup if not trials and len(names) == 1 and config.startup else config.batch
+        size = config.startup if not trials and len(names) == 1 and config.startup else batch
         asked = [study.ask() for _ in range(min(size, config.trials - len(trials)))]
         candidates = np.array([[t.suggest_float(n, low, high) for n in names] for t in asked])
         costs = remembered(candidates).mean(axis=1)

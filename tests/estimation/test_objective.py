@@ -90,6 +90,22 @@ def test_the_steps_outcome_averages_short_rollouts_from_every_observed_step(mode
     assert Objective(model, obs, outcome="steps", horizon=9).horizon == 3  # no longer than the shortest push
 
 
+@pytest.mark.parametrize("outcome", ["steps", "trajectory"])
+def test_candidates_evaluated_a_few_at_a_time_cost_what_one_batch_costs(model, outcome, monkeypatch):
+    import adaptigraph.estimation.objective as objective_module
+
+    ep = episode_from([synthetic_push(1, steps=3), synthetic_push(2, steps=5)])
+    obs = observations(model, ep, "rope")
+    candidates = np.linspace(-0.2, 1.2, 7)[:, None]
+    monkeypatch.setattr(objective_module, "CHUNK_VERTICES", 10**9)
+    together = Objective(model, obs, outcome=outcome).per_push(candidates)
+    monkeypatch.setattr(objective_module, "CHUNK_VERTICES", 1)  # one candidate per rollout
+    one_by_one = Objective(model, obs, outcome=outcome)
+    assert one_by_one.per_push(candidates) == pytest.approx(together, rel=1e-6)
+    assert one_by_one.evaluations == 7 and together.shape == (7, 2)
+    assert one_by_one.per_push(np.zeros((0, 1))).shape == (0, 2)
+
+
 def test_an_unknown_outcome_is_rejected(model):
     obs = observations(model, episode_from([synthetic_push(0)]), "rope")
     with pytest.raises(ModelInputError, match="unknown push outcome 'middle'"):

@@ -23,9 +23,12 @@ def test_gp_search_finds_a_1d_minimum_in_batches():
     config = SearchConfig(trials=50, batch=10, seed=1)
     est = search(bowl, ["stiffness"], config)
     assert abs(est.phi[0] - 0.3) < 0.05
-    # the startup grid (the belief's grid) in one batch, then GP trials asked, evaluated and told ten at a
-    # time; the belief reuses the grid's evaluations, so no further batch
-    assert bowl.batches == [40, 10]
+    # the startup grid (the belief's grid) in one batch, then GP trials asked, evaluated and told one at a
+    # time (gp_batch); the belief reuses the grid's evaluations, so no further batch
+    assert bowl.batches == [40] + [1] * 10
+    batched = Bowl([0.3])
+    assert abs(search(batched, ["stiffness"], SearchConfig(trials=50, gp_batch=5, seed=1)).phi[0] - 0.3) < 0.05
+    assert batched.batches == [40, 5, 5]
     assert len(est.trials) == 50 and est.cost == min(c for _, c in est.trials)
     assert abs(est.mean[0] - 0.3) < 0.05 and 0 < est.std[0] < 0.2
     assert not est.outside_training_range and not est.at_domain_edge
