@@ -68,8 +68,9 @@ materials:
     steps:
       tool_travel: 0.015
     graph:
-      object_radius: 0.05      # the original rope graph: r = 5 cm, k = 10
-      object_neighbours: 10
+      object_radius: 0.05      # the original rope graph had r = 5 cm, k = 10; with k = 6 (3 cm of rope either
+      object_neighbours: 6     # side) a quick model trains 16% and estimates 25% faster, and ranked 40 + 40
+                               # fresh ropes' stiffness at Spearman 0.93 / 0.92 against 0.89 / 0.91 (measured)
       tool_radius: 0.04        # stick radius + rope radius + up to one step of travel
       tool_neighbours: 10
     estimation:
