@@ -196,7 +196,7 @@ def cmd_train(args: argparse.Namespace) -> dict:
     from flows.models import train
 
     ref = train(material=args.material, profile=args.profile, variant=args.variant, seed=args.seed,
-                epochs=args.epochs, progress=not args.no_progress)
+                epochs=args.epochs, progress=not args.no_progress, init_model=args.init_from)
     out = {"model_uri": ref["model_uri"], "run_id": ref["run_id"], "cache_hit": ref["cache_hit"],
            "model_file": ref["path"], "dataset": ref["dataset"]["path"]}
     if not args.json:
@@ -459,6 +459,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", default="ours", help="ours | separate_gnn | unified_gnn")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--epochs", type=int, help="override the profile's training epochs")
+    p.add_argument("--init-from", metavar="MODEL",
+                   help="warm-start from this model (after add-effect: the model before; fewer epochs)")
     p.add_argument("--no-progress", action="store_true")
     p = add("evaluate", cmd_evaluate, "compare a model with the baselines on held-out objects")
     p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")

@@ -1,6 +1,7 @@
 """Benchmark: the whole discover loop at a profile, against an oracle trained with the hidden effect known.
 
     python bench/bench_discover_loop.py --model REF --effect NAME=VALUE [--profile quick] [--episodes 8]
+                                        [--oracle MODEL]
 
 Simulates measurements with the hidden effect, runs `discover` (compare -> diagnose -> add -> regenerate,
 retrain -> compare) with the registry edit going to a temporary copy, trains the oracle (the same
@@ -28,6 +29,7 @@ def main() -> None:
     parser.add_argument("--pushes", type=int, default=5)
     parser.add_argument("--estimate-pushes", type=int, default=2)
     parser.add_argument("--seed", type=int, default=424242)
+    parser.add_argument("--oracle", help="an oracle model trained before (same profile, effect fixed at its value)")
     args = parser.parse_args()
     from adaptigraph.settings import configure_environment
 
@@ -53,11 +55,13 @@ def main() -> None:
     loop = discover(model=args.model, measurements=measurements, profile=args.profile, pushes=args.estimate_pushes)
     loop_seconds = time.perf_counter() - started
     os.environ.pop("ADAPTIGRAPH_REGISTRY")
-    data = generate(material=material.name, profile=args.profile, effects=effects)
-    config, overrides = training_settings(args.profile, None, 0)
-    config["threads"] = os.cpu_count() or 1
-    oracle = train_model(datasets=[dataset_ref(data)], variant="ours", profile=args.profile, train_config=config,
-                         overrides=overrides)
+    oracle = {"model_uri": args.oracle} if args.oracle else None
+    if oracle is None:
+        data = generate(material=material.name, profile=args.profile, effects=effects)
+        config, overrides = training_settings(args.profile, None, 0)
+        config["threads"] = os.cpu_count() or 1
+        oracle = train_model(datasets=[dataset_ref(data)], variant="ours", profile=args.profile, train_config=config,
+                             overrides=overrides)
     oracle_error = compare(model=oracle["model_uri"], measurements=measurements,
                            pushes=args.estimate_pushes)["summary"]["rollout_chamfer"]
     before = loop["before"]["rollout_chamfer"]

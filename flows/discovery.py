@@ -10,7 +10,7 @@ from pathlib import Path
 from prefect import flow
 
 from adaptigraph.hashing import file_sha256
-from flows.models import describe_model, training_settings
+from flows.models import describe_model, training_settings, warm_start_ref
 from tasks.discovery import (
     NULL_PROBE_OBJECTS,
     NULL_PROBE_SEED,
@@ -156,11 +156,13 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             client.log_param(parent_id, "added_effect", found["answer"])
             client.log_param(parent_id, "registry", added["registry"])
             data = generate(material=material, profile=profile, seed=seed, progress=progress)
-            train_config, overrides = training_settings(profile, epochs, seed)
+            # warm-started from the model before: it keeps what that model learned and learns the new input
+            train_config, overrides = training_settings(profile, epochs, seed, warm=True)
+            overrides = info.get("overrides", overrides)  # the base model's network, so its weights fit
             train_config["threads"] = os.cpu_count() or 1  # one model trains here, not two side by side
             trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],
                                        profile=profile, train_config=train_config, overrides=overrides,
-                                       progress=progress)
+                                       progress=progress, init=warm_start_ref(before["model_uri"]))
             client.set_tag(parent_id, "lineage.train_after", trained["run_id"])
             # the added effect is a property of the rig, shared by every measured object: hold it at the value
             # the diagnosis fitted on all of them; each object's own properties are estimated as before

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 from prefect import flow, task
 
-from adaptigraph.dynamics.config import PROFILES, ModelInputError
+from adaptigraph.dynamics.config import PROFILES, WARM_START_EPOCHS, ModelInputError
 from flows.common import cached_call, refresh_requested
 from flows.estimation import estimate
 from flows.generate import generate
@@ -24,10 +25,22 @@ def dataset_ref(data: dict) -> dict:
     return {k: data[k] for k in ("path", "sha256", "size", "episodes", "material", "profile", "seed")}
 
 
-def training_settings(profile: str, epochs: int | None, seed: int) -> tuple[dict, dict]:
+def training_settings(profile: str, epochs: int | None, seed: int, warm: bool = False) -> tuple[dict, dict]:
+    """The profile's training budget and model size; `warm`: fewer epochs for a warm start."""
     config, overrides = PROFILES.get(profile, PROFILES["quick"])
+    if not epochs and warm:
+        epochs = max(1, math.ceil(WARM_START_EPOCHS * config.epochs))
     config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
     return dataclasses.asdict(config), dict(overrides)
+
+
+def warm_start_ref(model: str) -> dict:
+    """{model_uri, sha256} of a model to warm-start from (an alias is pinned to its version now)."""
+    from adaptigraph.hashing import file_sha256
+    from tasks.tracking import pinned_model, resolve_model
+
+    model = pinned_model(model)
+    return {"model_uri": model, "sha256": file_sha256(resolve_model(model))}
 
 
 def baseline_variants(datasets: list[dict]) -> list[str]:
@@ -58,14 +71,22 @@ def train_variants(datasets: list[dict], variants: list[str], profile: str, trai
 
 @flow(name="train")
 def train(material: str, profile: str = "quick", variant: str = "ours", seed: int = 0, epochs: int | None = None,
-          progress: bool = True) -> dict:
-    """Data (cached) then one trained, registered model; returns {model_uri, run_id, cache_hit, ...}."""
+          progress: bool = True, init_model: str | None = None) -> dict:
+    """Data (cached) then one trained, registered model; returns {model_uri, run_id, cache_hit, ...}.
+
+    `init_model`: warm-start from that model (same network; inputs matched by name), for
+    `WARM_START_EPOCHS` of the profile's epochs unless `epochs` says otherwise.
+    """
     start = time.perf_counter()
+    init = warm_start_ref(init_model) if init_model else None
     data = generate(material=material, profile=profile, seed=seed, progress=progress)
-    train_config, overrides = training_settings(profile, epochs, seed)
+    train_config, overrides = training_settings(profile, epochs, seed, warm=init is not None)
+    if init:  # the base model's network, so its weights fit
+        overrides = describe_model(init["model_uri"]).get("overrides", overrides)
     dataset = dataset_ref(data)
     ref, hit = cached_call(train_model, model_ok, datasets=[dataset], variant=variant, profile=profile,
-                           train_config=train_config, overrides=overrides, progress=progress)
+                           train_config=train_config, overrides=overrides, progress=progress,
+                           **({"init": init} if init else {}))
     return {**ref, "cache_hit": hit, "dataset": dataset, "seconds": round(time.perf_counter() - start, 3)}
 
 

@@ -41,16 +41,27 @@ def _loss_plot(history: list[dict], path: Path) -> None:
 @task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress", "tracking")),
       persist_result=True, result_serializer="json")
 def train_model(datasets: list[dict], variant: str, profile: str, train_config: dict, overrides: dict,
-                progress: bool = True, tracking: dict | None = None) -> dict:
+                progress: bool = True, tracking: dict | None = None, init: dict | None = None) -> dict:
     """Train one variant on the data sets; returns {model_uri, run_id, path, variant, materials}.
 
-    `tracking` ({experiment, parent_run_id}) places the MLflow run; it is not part of the cache key.
+    `init` ({model_uri, sha256}): warm-start from that model (e.g. the model before an effect was added);
+    part of the cache key. `tracking` ({experiment, parent_run_id}) places the MLflow run; it is not.
     """
-    from adaptigraph.dynamics.io import save_model
+    from adaptigraph.dynamics.io import load_model, save_model
     from adaptigraph.dynamics.pipeline import fit, train_config_from
+    from adaptigraph.hashing import file_sha256
+    from tasks.tracking import ModelReferenceError, resolve_model
 
     config = train_config_from(train_config)
-    key = value_sha256([datasets, variant, train_config, overrides, code_digest(*MODEL_CODE)])[:16]
+    base = None
+    if init:
+        base_path = resolve_model(init["model_uri"])
+        if file_sha256(base_path) != init["sha256"]:
+            raise ModelReferenceError(f"model {init['model_uri']!r}: changed since it was chosen to warm-start from "
+                                      "(sha256 differs)")
+        base = load_model(base_path)[0]
+    key = value_sha256([datasets, variant, train_config, overrides, code_digest(*MODEL_CODE)] + ([init] if init else [])
+                       )[:16]
     folder = project_home() / "models"
     folder.mkdir(parents=True, exist_ok=True)
     materials = sorted({d["material"] for d in datasets})
@@ -61,7 +72,8 @@ def train_model(datasets: list[dict], variant: str, profile: str, train_config: 
         mlflow.set_tags({"stage": "train", "variant": variant, "profile": profile, "materials": ",".join(materials)})
         mlflow.log_params({**flat("train", train_config), **flat("model", overrides), "variant": variant,
                            **{f"dataset.{i}.sha256": d["sha256"] for i, d in enumerate(datasets)},
-                           **{f"dataset.{i}.path": d["path"] for i, d in enumerate(datasets)}})
+                           **{f"dataset.{i}.path": d["path"] for i, d in enumerate(datasets)},
+                           **({"init.model_uri": init["model_uri"], "init.sha256": init["sha256"]} if init else {})})
         def log_epoch(row: dict) -> None:
             mlflow.log_metrics({"train_loss": row["train_loss"], "validation_loss": row["validation_loss"],
                                 "epoch_seconds": row["seconds"]}, step=row["epoch"])
@@ -69,10 +81,10 @@ def train_model(datasets: list[dict], variant: str, profile: str, train_config: 
                         "+".join(materials), row["epoch"], config.epochs, row["train_loss"], row["validation_loss"],
                         row["seconds"])
         result = fit([d["path"] for d in datasets], variant, config, overrides,
-                     checkpoint=str(folder / f".checkpoint-{key}.pt"), on_epoch=log_epoch, progress=progress)
+                     checkpoint=str(folder / f".checkpoint-{key}.pt"), on_epoch=log_epoch, progress=progress, init=base)
         mlflow.log_params(flat("model", result.model.config.to_dict()))
         extra = {"datasets": datasets, "train_config": train_config, "overrides": overrides, "variant": variant,
-                 "profile": profile, "run_id": run.info.run_id}
+                 "profile": profile, "run_id": run.info.run_id, **({"init": init} if init else {})}
         path = save_model(result.model, folder / f"{'+'.join(materials)}-{variant}-{key}.pt", extra)
         with tempfile.TemporaryDirectory() as tmp:
             with figures.DRAWING:

@@ -96,6 +96,7 @@ def test_generate_twice_reports_a_cache_hit(tmp_path):
     (("train", "--material", "clay"), "unknown material 'clay'"),
     (("train", "--material", "rope", "--epochs", "0"), "--epochs 0"),
     (("evaluate", "--model", "missing.pt"), "no such file"),
+    (("train", "--material", "rope", "--profile", "tiny", "--init-from", "missing.pt"), "'missing.pt': no such file"),
 ])
 def test_train_and_evaluate_bad_input_is_one_line(tmp_path, args, message):
     code, out, err = run(*args, "--json", home=tmp_path)

@@ -137,3 +137,6 @@ PROFILES = {
     # (at 8 epochs the validation loss was still falling by ~7% an epoch: 3.14 at 8, 2.06 at 20)
     "paper": (TrainConfig(epochs=30, threads=1), {}),  # ~2 h per model, two side by side
 }
+WARM_START_EPOCHS = 0.4  # of the profile's epochs, for a model warm-started from one trained on the same
+# material (retraining after an effect was added): it starts from what the base model learned
+

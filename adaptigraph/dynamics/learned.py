@@ -73,6 +73,17 @@ class LearnedSimulator(nn.Module):
         return (2 + len(c.materials) * c.use_material + len(c.property_slots) * c.use_properties
                 + 3 * (c.history - 1) + 3)
 
+    def node_feature_names(self) -> list[str]:
+        """What each column of the node features holds, in the order `features` builds them."""
+        c = self.config
+        names = ["object", "tool"]
+        if c.use_material:
+            names += [f"material:{m.name}" for m in c.materials]
+        if c.use_properties:
+            names += [f"property:{slot}" for slot in c.property_slots]
+        names += [f"velocity:{k}:{axis}" for k in range(c.history - 1) for axis in "xyz"]
+        return names + [f"tool_move:{axis}" for axis in "xyz"]
+
     @property
     def edge_features(self) -> int:
         return 3 + 3 * (self.config.history - 1) + 2 + 3 * self.config.tool_lookahead

@@ -43,12 +43,14 @@ def model_config(paths: list[str], variant: str, overrides: dict | None = None) 
 
 def fit(paths: list[str], variant: str, config: TrainConfig, overrides: dict | None = None,
         checkpoint: str | None = None, on_epoch: Callable[[dict], None] | None = None,
-        progress: bool = True, label: str = "") -> TrainResult:
-    """Train `variant` on the train split of every data set; validation on their validation splits."""
+        progress: bool = True, label: str = "", init: LearnedSimulator | None = None) -> TrainResult:
+    """Train `variant` on the train split of every data set; validation on their validation splits.
+
+    `init`: a model to warm-start from (see `train`)."""
     cfg = model_config(paths, variant, overrides)
     travel = {m.name: m.tool_travel for m in cfg.materials}
     return train(cfg, config, load_split(paths, config, "train", travel), load_split(paths, config, "validation", travel),
-                 checkpoint=checkpoint, on_epoch=on_epoch, progress=progress, label=label or variant)
+                 checkpoint=checkpoint, on_epoch=on_epoch, progress=progress, label=label or variant, init=init)
 
 
 def check_dataset(model: LearnedSimulator, path: str) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from adaptigraph.dynamics.config import ModelConfig, Normalization, TrainConfig
+from adaptigraph.dynamics.config import ModelConfig, ModelInputError, Normalization, TrainConfig
 from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
 from adaptigraph.dynamics.network import initialize
 from adaptigraph.dynamics.windows import StepPush, Windows
@@ -58,6 +58,43 @@ def normalization_from(pushes: list[StepPush], model: LearnedSimulator, seed: in
                          tool=std(tools_next[0] - state.tools[-1]) or 1.0)
 
 
+ARCHITECTURE = ("history", "hidden", "propagation_steps", "mlp_layers", "layer_norm", "global_context", "rigid_motion",
+                "tool_lookahead")  # what a warm start must share with its base model
+FIRST_NODE_LAYER = "network.node_encoder.0.weight"
+
+
+def warm_start(model: LearnedSimulator, base: LearnedSimulator) -> None:
+    """Start `model` from `base`'s weights: the same network, except node inputs added or dropped.
+
+    Node input columns are matched by name (materials, property slots, velocities); a new input (a
+    property just promoted from an effect, say) starts with zero weight, so before training the model
+    predicts exactly what the base model predicts, whatever the new property's value.
+
+    Raises:
+        ModelInputError: the two models differ in architecture (naming the setting) or share no material.
+    """
+    for name in ARCHITECTURE + ("use_material", "use_properties"):
+        mine, theirs = getattr(model.config, name), getattr(base.config, name)
+        if mine != theirs:
+            raise ModelInputError(f"cannot warm-start: the base model has {name}={theirs!r}, this model {mine!r}")
+    mine, theirs = {m.name for m in model.config.materials}, {m.name for m in base.config.materials}
+    if not mine & theirs:
+        raise ModelInputError(f"cannot warm-start: the base model knows {', '.join(sorted(theirs))}, "
+                              f"not {', '.join(sorted(mine))}")
+    source = base.state_dict()
+    target = model.state_dict()
+    columns = {n: i for i, n in enumerate(base.node_feature_names())}
+    with torch.no_grad():
+        for key, value in target.items():
+            if key == FIRST_NODE_LAYER:
+                value.zero_()
+                for j, n in enumerate(model.node_feature_names()):
+                    if n in columns:
+                        value[:, j] = source[key][:, columns[n]]
+            else:
+                value.copy_(source[key])
+
+
 def k_step_loss(model: LearnedSimulator, windows: Windows, chosen, noise: float = 0.0,
                 generator: torch.Generator | None = None) -> torch.Tensor:
     """Mean over the K steps of the MSE of object positions, in units of the displacement scale."""
@@ -86,8 +123,12 @@ def _save(path: Path, payload: dict) -> None:
 
 def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[StepPush],
           validation_pushes: list[StepPush], checkpoint: str | Path | None = None,
-          on_epoch: Callable[[dict], None] | None = None, progress: bool = True, label: str = "") -> TrainResult:
+          on_epoch: Callable[[dict], None] | None = None, progress: bool = True, label: str = "",
+          init: LearnedSimulator | None = None) -> TrainResult:
     """Train a model; with `checkpoint`, resume from it if present and update it after every epoch.
+
+    With `init`, start from that model's weights and input scales (`warm_start`) instead of a random
+    draw: a model retrained after an effect was added learns the new input and keeps the rest.
 
     Raises:
         TrainingDiverged: a NaN/inf loss, naming the epoch and batch (the checkpoint keeps the last good epoch).
@@ -95,9 +136,11 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
     torch.set_num_threads(config.threads)
     model_config = with_phi_means(model_config, train_pushes)
     model = LearnedSimulator(model_config)
-    norm = normalization_from(train_pushes, model, config.seed)
+    norm = init.config.normalization if init is not None else normalization_from(train_pushes, model, config.seed)
     model = LearnedSimulator(replace(model_config, normalization=norm))
     initialize(model, config.seed)
+    if init is not None:
+        warm_start(model, init)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     train_w = Windows(train_pushes, model, config.steps_ahead)
     val_w = Windows(validation_pushes, model, config.steps_ahead) if validation_pushes else None

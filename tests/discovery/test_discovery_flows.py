@@ -11,6 +11,13 @@ from flows.models import train
 from tasks.tracking import experiment_id
 
 
+def model_extra(ref):
+    from adaptigraph.dynamics.io import load_model
+    from tasks.tracking import resolve_model
+
+    return load_model(resolve_model(ref["model_uri"]))[1]
+
+
 def run_json(capfd, argv):
     code = main([*argv, "--json"])
     out = capfd.readouterr().out.strip().splitlines()
@@ -121,8 +128,11 @@ def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_wha
     assert code == 0, out
     assert out["answer"] == "table_tilt"
     assert list(load_registry(registry).materials["rope"].properties) == ["stiffness", "table_tilt"]
-    retrained, _ = load_model(resolve_model(out["after"]["model_uri"]))
+    retrained, extra = load_model(resolve_model(out["after"]["model_uri"]))
     assert retrained.config.materials[0].properties == ("stiffness", "table_tilt")
+    # warm-started from the model before, on its network, for a share of the profile's epochs
+    assert extra["init"]["model_uri"] == model["model_uri"] and extra["overrides"] == model_extra(model)["overrides"]
+    assert extra["train_config"]["epochs"] == 1
     assert out["after"]["pushes"] == out["before"]["pushes"] == 4
     client = mlflow.MlflowClient()
     parent = client.get_run(out["run_id"])
@@ -162,3 +172,13 @@ def test_compare_rejects_measurements_made_with_another_tool(setup, tmp_path, ca
                  "--trials", "4"])
     err = capfd.readouterr().err.strip().splitlines()
     assert code == 2 and "'board'" in err[-1] and "'stick'" in err[-1]
+
+
+def test_a_warm_start_trains_a_share_of_the_profiles_epochs_unless_told():
+    from adaptigraph.dynamics.config import PROFILES, WARM_START_EPOCHS
+    from flows.models import training_settings
+
+    full = PROFILES["quick"][0].epochs
+    assert training_settings("quick", None, 0)[0]["epochs"] == full
+    assert training_settings("quick", None, 0, warm=True)[0]["epochs"] == int(-(-WARM_START_EPOCHS * full // 1)) < full
+    assert training_settings("quick", 3, 0, warm=True)[0]["epochs"] == 3

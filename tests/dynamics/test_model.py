@@ -200,3 +200,58 @@ def test_the_rigid_part_of_a_step_is_a_planar_rigid_motion_about_the_centroid():
         turn = part - part.mean(dim=0)  # the mean of a turn about the centroid is zero
         assert torch.allclose((turn * r).sum(dim=1), torch.zeros(n, dtype=d.dtype), atol=1e-15)
         assert part.abs().max() > 1e-6
+
+
+def _with_tilt():
+    """The rope with table_tilt promoted to a second property (as `add-effect` would)."""
+    from adaptigraph.dynamics.config import PropertyScale
+    from tests.fixtures.dynamics import ROPE
+
+    rope = dataclasses.replace(ROPE, properties=ROPE.properties + ("table_tilt",),
+                               scales=ROPE.scales + (PropertyScale(-0.35, 0.35, False),))
+    pushes = [dataclasses.replace(p, properties={**p.properties, "table_tilt": 0.1 * (i % 3 - 1)})
+              for i, p in enumerate(PUSHES)]
+    return tiny_config(materials=(rope,)), pushes
+
+
+def test_node_feature_names_describe_every_column_the_features_build(model):
+    config, _ = _with_tilt()
+    for m in (model, LearnedSimulator(config)):
+        names = m.node_feature_names()
+        assert len(names) == m.node_features == len(set(names))
+    assert "property:rope.table_tilt" in LearnedSimulator(config).node_feature_names()
+
+
+def test_a_warm_start_predicts_what_its_base_predicts_until_it_trains():
+    """The new property's input starts at zero weight; the base's scales and weights carry over."""
+    from adaptigraph.dynamics.train import warm_start
+
+    config = TrainConfig(epochs=2, batch_size=4, threads=1)
+    base = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False).model.eval()
+    tilted, pushes = _with_tilt()
+    start = LearnedSimulator(dataclasses.replace(tilted, normalization=base.config.normalization))
+    warm_start(start, base)
+    start.eval()
+    w = Windows(PUSHES, base, ahead=2)
+    state, futures, _ = w.batch(range(len(w)))
+    with torch.no_grad():
+        expected = base.rollout(state, futures)
+        for tilt in (-0.2, 0.0, 0.9):
+            phi = torch.stack([torch.from_numpy(start.phi_slots("rope", [float(p[0]), tilt])) for p in state.phi])
+            got = start.rollout(dataclasses.replace(state, phi=phi), futures)
+            assert torch.allclose(got, expected, atol=1e-7, rtol=0)
+
+    warm = train(tilted, config, pushes[:5], pushes[5:], progress=False, init=base)
+    scratch = train(tilted, config, pushes[:5], pushes[5:], progress=False)
+    assert warm.model.config.normalization == base.config.normalization
+    assert warm.history[0]["train_loss"] < scratch.history[0]["train_loss"]
+    with torch.no_grad():  # it learned to use the new input
+        column = warm.model.node_feature_names().index("property:rope.table_tilt")
+        assert warm.model.network.node_encoder[0].weight[:, column].abs().max() > 0
+
+
+def test_a_warm_start_needs_the_same_network():
+    from adaptigraph.dynamics.train import warm_start
+
+    with pytest.raises(ModelInputError, match="base model has hidden=16, this model 24"):
+        warm_start(LearnedSimulator(tiny_config(hidden=24)), LearnedSimulator(tiny_config()))
