@@ -60,6 +60,7 @@ def normalization_from(pushes: list[StepPush], model: LearnedSimulator, seed: in
 
 ARCHITECTURE = ("history", "hidden", "propagation_steps", "mlp_layers", "layer_norm", "global_context", "rigid_motion",
                 "tool_lookahead")  # what a warm start must share with its base model
+GRAPH = ("object_radius", "object_neighbours", "tool_radius", "tool_neighbours", "tool_travel")  # ... per material
 FIRST_NODE_LAYER = "network.node_encoder.0.weight"
 
 
@@ -71,7 +72,8 @@ def warm_start(model: LearnedSimulator, base: LearnedSimulator) -> None:
     predicts exactly what the base model predicts, whatever the new property's value.
 
     Raises:
-        ModelInputError: the two models differ in architecture (naming the setting) or share no material.
+        ModelInputError: the two models differ in architecture or in a shared material's graph (naming
+            the setting), or share no material.
     """
     for name in ARCHITECTURE + ("use_material", "use_properties"):
         mine, theirs = getattr(model.config, name), getattr(base.config, name)
@@ -81,6 +83,12 @@ def warm_start(model: LearnedSimulator, base: LearnedSimulator) -> None:
     if not mine & theirs:
         raise ModelInputError(f"cannot warm-start: the base model knows {', '.join(sorted(theirs))}, "
                               f"not {', '.join(sorted(mine))}")
+    for name in sorted(mine & theirs):
+        a, b = model.config.material(name), base.config.material(name)
+        for field_ in GRAPH:
+            if getattr(a, field_) != getattr(b, field_):
+                raise ModelInputError(f"cannot warm-start: the base model's {name} graph has {field_}="
+                                      f"{getattr(b, field_)!r}, this model's {getattr(a, field_)!r}")
     source = base.state_dict()
     target = model.state_dict()
     columns = {n: i for i, n in enumerate(base.node_feature_names())}

@@ -255,3 +255,8 @@ def test_a_warm_start_needs_the_same_network():
 
     with pytest.raises(ModelInputError, match="base model has hidden=16, this model 24"):
         warm_start(LearnedSimulator(tiny_config(hidden=24)), LearnedSimulator(tiny_config()))
+    from tests.fixtures.dynamics import ROPE
+
+    denser = dataclasses.replace(ROPE, object_neighbours=ROPE.object_neighbours + 4)
+    with pytest.raises(ModelInputError, match=f"rope graph has object_neighbours={ROPE.object_neighbours}"):
+        warm_start(LearnedSimulator(tiny_config(materials=(denser,))), LearnedSimulator(tiny_config()))
