@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 from prefect import flow, task
 
-from adaptigraph.dynamics.config import PROFILES, WARM_START_EPOCHS, ModelInputError
+from adaptigraph.dynamics.config import PROFILES, ModelInputError, warm_epochs
 from flows.common import cached_call, refresh_requested
 from flows.estimation import estimate
 from flows.generate import generate
@@ -29,7 +28,7 @@ def training_settings(profile: str, epochs: int | None, seed: int, warm: bool = 
     """The profile's training budget and model size; `warm`: fewer epochs for a warm start."""
     config, overrides = PROFILES.get(profile, PROFILES["quick"])
     if not epochs and warm:
-        epochs = max(1, math.ceil(WARM_START_EPOCHS * config.epochs))
+        epochs = warm_epochs(config.epochs)
     config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
     return dataclasses.asdict(config), dict(overrides)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 from registry import Material
@@ -139,4 +140,9 @@ PROFILES = {
 }
 WARM_START_EPOCHS = 0.4  # of the profile's epochs, for a model warm-started from one trained on the same
 # material (retraining after an effect was added): it starts from what the base model learned
+
+
+def warm_epochs(epochs: int) -> int:
+    """The epochs of a warm start for a profile of `epochs` epochs."""
+    return max(1, math.ceil(WARM_START_EPOCHS * epochs))
 

@@ -77,6 +77,9 @@ class Objective:
         longest = max(p.steps for p in obs.pushes)
         self.padded = [PushSteps(p.object, np.concatenate([p.tool, np.repeat(p.tool[-1:], longest - p.steps, 0)]),
                                  p.correspondence) for p in obs.pushes]
+        windows = sum(p.steps - self.horizon + 1 for p in obs.pushes) if outcome == "steps" else len(obs.pushes)
+        # vertices one candidate adds to a batched rollout
+        self.vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in obs.pushes) / len(obs.pushes) * windows
         self.evaluations = 0
 
     def distance(self, pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
@@ -86,9 +89,7 @@ class Objective:
         """[B, J] cost of each candidate (normalized φ, [B, P]) on each push."""
         candidates = np.atleast_2d(np.asarray(candidates, np.float64))
         evaluate = self._steps if self.outcome == "steps" else self._rollouts
-        windows = sum(p.steps - self.horizon + 1 for p in self.obs.pushes) if self.outcome == "steps" else len(self.obs.pushes)
-        vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in self.obs.pushes) / len(self.obs.pushes) * windows
-        size = max(1, int(CHUNK_VERTICES // vertices))  # candidates per rollout
+        size = max(1, int(CHUNK_VERTICES // self.vertices))  # candidates per rollout
         out = np.concatenate([evaluate(candidates[i:i + size]) for i in range(0, len(candidates), size)]
                              or [np.zeros((0, len(self.obs.pushes)))])
         self.evaluations += len(candidates)

@@ -12,7 +12,7 @@ import dataclasses
 
 from adaptigraph.discovery.compare import compare_episodes
 from adaptigraph.discovery.measurements import write_measurements
-from adaptigraph.dynamics.config import PROFILES, WARM_START_EPOCHS
+from adaptigraph.dynamics.config import PROFILES, warm_epochs
 from adaptigraph.dynamics.pipeline import fit
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.estimation.search import SearchConfig
@@ -49,7 +49,7 @@ def test_adding_the_true_effect_closes_at_least_half_of_the_gap_to_the_oracle(tm
     tilted = get_material("rope")
     assert "table_tilt" in tilted.properties
     added_data = generate_dataset(tilted, small, SEED, tmp_path / "added.h5", workers=2, progress=False)
-    warm = dataclasses.replace(config, epochs=max(1, round(WARM_START_EPOCHS * config.epochs + 0.49)))
+    warm = dataclasses.replace(config, epochs=warm_epochs(config.epochs))
     added = fit([str(added_data)], "ours", warm, overrides, progress=False, init=base).model.eval()
 
     before = measurement_error(base, measured)
