@@ -80,3 +80,19 @@ def build_edges(objects: list[np.ndarray], tools: list[np.ndarray], params: list
         receivers.append(obj_global[cols]), senders.append(tool_global[rows]), is_tool.append(np.ones(len(rows), bool))
     return Edges(receivers=np.concatenate(receivers).astype(np.int64),
                  senders=np.concatenate(senders).astype(np.int64), tool=np.concatenate(is_tool))
+
+
+def tile(edges: Edges, objects: int, tools: int, copies: int) -> Edges:
+    """The edges of `copies` copies of a batch side by side, in the batch node layout.
+
+    A batch of `objects` object and `tools` tool vertices, repeated: every copy's objects first, then
+    every copy's tools, so copy c's object i is c * objects + i and its tool k is
+    copies * objects + c * tools + k. Edges come copy by copy, each copy's in the original order.
+    """
+    c = np.arange(copies, dtype=np.int64)[:, None]
+
+    def moved(index: np.ndarray) -> np.ndarray:
+        is_tool = index >= objects
+        return np.where(is_tool, copies * objects + c * tools + (index - objects), c * objects + index).reshape(-1)
+
+    return Edges(receivers=moved(edges.receivers), senders=moved(edges.senders), tool=np.tile(edges.tool, copies))

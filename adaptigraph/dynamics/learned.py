@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from adaptigraph.dynamics.config import ModelConfig
-from adaptigraph.dynamics.graph import GraphParams, build_edges, offsets
+from adaptigraph.dynamics.graph import Edges, GraphParams, build_edges, offsets, tile
 from adaptigraph.dynamics.network import GraphNetwork
 from registry.schema import from_unit, to_unit
 
@@ -46,6 +46,35 @@ class State:
         """The state one step later: histories shifted by one."""
         return State(torch.cat([self.objects[1:], objects_next[None]]), torch.cat([self.tools[1:], tools_next[None]]),
                      self.object_counts, self.tool_counts, self.materials, self.phi)
+
+
+@dataclass(frozen=True)
+class SharedEdges:
+    """A step's edges and their encoded latents, which depend on positions alone, not on φ.
+
+    Built once for a batch (`LearnedSimulator.shared_edges`) and tiled for copies of it that differ
+    only in φ (estimation candidates): the KD-tree, the edge inputs and the edge encoder run once.
+    edges: [E] receivers, senders and tool flags over `objects` object then `tools` tool vertices;
+    latents: [E, hidden].
+    """
+
+    edges: Edges
+    latents: torch.Tensor
+    objects: int
+    tools: int
+
+    @property
+    def receivers(self) -> torch.Tensor:
+        return torch.from_numpy(self.edges.receivers)
+
+    @property
+    def senders(self) -> torch.Tensor:
+        return torch.from_numpy(self.edges.senders)
+
+    def tiled(self, copies: int) -> SharedEdges:
+        """The same edges for `copies` copies of the batch in one (every copy's objects, then tools)."""
+        return SharedEdges(tile(self.edges, self.objects, self.tools, copies), self.latents.repeat(copies, 1),
+                           copies * self.objects, copies * self.tools)
 
 
 def normalize_phi(scales, values) -> np.ndarray:
@@ -100,17 +129,34 @@ class LearnedSimulator(nn.Module):
         m = self.config.material(material)
         return GraphParams(m.object_radius, m.object_neighbours, m.tool_radius, m.tool_neighbours)
 
-    def edges(self, state: State) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def graph(self, state: State) -> Edges:
         """Rebuilt from the current positions (a KD-tree; not differentiated through)."""
         objs = state.objects[-1].detach().cpu().numpy()
         tools = state.tools[-1].detach().cpu().numpy()
         ob, tb = offsets(state.object_counts), offsets(state.tool_counts)
-        e = build_edges([objs[ob[g]:ob[g + 1]] for g in range(len(ob) - 1)],
-                        [tools[tb[g]:tb[g + 1]] for g in range(len(tb) - 1)],
-                        [self.graph_params(m) for m in state.materials])
+        return build_edges([objs[ob[g]:ob[g + 1]] for g in range(len(ob) - 1)],
+                           [tools[tb[g]:tb[g + 1]] for g in range(len(tb) - 1)],
+                           [self.graph_params(m) for m in state.materials])
+
+    def edges(self, state: State) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """receivers, senders [E] and the tool-edge flag [E] of `graph`, as tensors."""
+        e = self.graph(state)
         return torch.from_numpy(e.receivers), torch.from_numpy(e.senders), torch.from_numpy(e.tool)
 
+    def shared_edges(self, state: State, tools_next: torch.Tensor) -> SharedEdges:
+        """This step's edges and edge latents, to share among copies of the batch that differ only in φ."""
+        e = self.graph(state)
+        receivers, senders, tool_edge = torch.from_numpy(e.receivers), torch.from_numpy(e.senders), torch.from_numpy(e.tool)
+        latents = self.network.edge_encoder(self.edge_inputs(state, tools_next, receivers, senders, tool_edge))
+        return SharedEdges(e, latents, state.objects.shape[1], state.tools.shape[1])
+
     def features(self, state: State, tools_next: torch.Tensor, receivers, senders, tool_edge):
+        """nodes [V, node_features], edges [E, edge_features] (float32) and the graph of each vertex [V]."""
+        nodes, graph_of = self.node_inputs(state, tools_next)
+        return nodes, self.edge_inputs(state, tools_next, receivers, senders, tool_edge), graph_of
+
+    def node_inputs(self, state: State, tools_next: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Kind, material, φ (objects only), velocities and the tool's next move of each vertex."""
         c, norm = self.config, self.config.normalization
         n_obj, n_tool = state.objects.shape[1], state.tools.shape[1]
         pos = torch.cat([state.objects, state.tools], dim=1)  # [h, V, 3]
@@ -128,21 +174,34 @@ class LearnedSimulator(nn.Module):
         parts.append(vel.permute(1, 0, 2).reshape(len(is_object), -1))
         tool_move = torch.cat([torch.zeros(n_obj, 3), (tools_next - state.tools[-1]) / norm.tool])
         parts.append(tool_move)
+        return torch.cat(parts, dim=1).float(), graph_of
+
+    def edge_inputs(self, state: State, tools_next: torch.Tensor, receivers, senders, tool_edge) -> torch.Tensor:
+        """Relative positions and velocities along each edge, its kind, and (tool edges) the tool's next offset."""
+        norm = self.config.normalization
+        pos = torch.cat([state.objects, state.tools], dim=1)  # [h, V, 3]
         rel = pos[:, receivers] - pos[:, senders]  # [h, E, 3]
         edge = [rel[-1] / norm.position, ((rel[1:] - rel[:-1]) / norm.velocity).permute(1, 0, 2).reshape(len(receivers), -1),
                 torch.stack([(~tool_edge).float(), tool_edge.float()], dim=1)]
-        if c.tool_lookahead:
+        if self.config.tool_lookahead:
             ahead = torch.cat([state.objects[-1], tools_next])  # tools at their next position
             edge.append((ahead[receivers] - ahead[senders]) / norm.position * tool_edge[:, None])
-        return torch.cat(parts, dim=1).float(), torch.cat(edge, dim=1).float(), graph_of
+        return torch.cat(edge, dim=1).float()
 
     # ---- dynamics ---------------------------------------------------------------------------
-    def step(self, state: State, tools_next: torch.Tensor) -> torch.Tensor:
-        """Predicted object positions one step ahead, [No, 3] m; the tool moves to `tools_next` [Mt, 3]."""
-        receivers, senders, tool_edge = self.edges(state)
-        nodes, edges, graph_of = self.features(state, tools_next, receivers, senders, tool_edge)
+    def step(self, state: State, tools_next: torch.Tensor, shared: SharedEdges | None = None) -> torch.Tensor:
+        """Predicted object positions one step ahead, [No, 3] m; the tool moves to `tools_next` [Mt, 3].
+
+        `shared`: this state's edges, built beforehand (`shared_edges`); by default built here.
+        """
+        if shared is None:
+            receivers, senders, tool_edge = self.edges(state)
+            edges, latents = self.edge_inputs(state, tools_next, receivers, senders, tool_edge), None
+        else:
+            receivers, senders, edges, latents = shared.receivers, shared.senders, None, shared.latents
+        nodes, graph_of = self.node_inputs(state, tools_next)
         need_graphs = self.config.global_context or self.config.rigid_motion
-        out = self.network(nodes, edges, receivers, senders, graph_of if need_graphs else None)
+        out = self.network(nodes, edges, receivers, senders, graph_of if need_graphs else None, edge_latents=latents)
         if self.config.rigid_motion:
             out, motion = out
             out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion, graph_of[: state.objects.shape[1]])
@@ -162,17 +221,18 @@ class LearnedSimulator(nn.Module):
         m = motion.to(objects.dtype)[graph_of]
         return torch.stack([m[:, 0] - m[:, 2] * r[:, 1], m[:, 1] + m[:, 2] * r[:, 0], torch.zeros_like(m[:, 0])], dim=1)
 
-    def rollout(self, state: State, tools_future: torch.Tensor) -> torch.Tensor:
+    def rollout(self, state: State, tools_future: torch.Tensor, first: SharedEdges | None = None) -> torch.Tensor:
         """Autoregressive prediction along a known tool path.
 
         Args:
             tools_future: [S, Mt, 3] tool positions at the next S steps, m.
+            first: the first step's edges, built beforehand (`shared_edges`).
         Returns:
             [S, No, 3] predicted object positions, m.
         """
         out = []
-        for tools_next in tools_future:
-            nxt = self.step(state, tools_next)
+        for s, tools_next in enumerate(tools_future):
+            nxt = self.step(state, tools_next, first if s == 0 else None)
             out.append(nxt)
             state = state.advanced(nxt, tools_next)
         return torch.stack(out)

@@ -91,9 +91,13 @@ class GraphNetwork(nn.Module):
         # optional per-graph outputs decoded from the mean latent of each graph (e.g. a rigid motion)
         self.graph_decoder = mlp(hidden, hidden, graph_outputs, layers, layer_norm=False) if graph_outputs else None
 
-    def forward(self, nodes, edges, receivers, senders, graph_of=None):
-        """[V, 3] per vertex; with graph outputs, also [G, graph_outputs] per graph."""
-        v, e = self.node_encoder(nodes), self.edge_encoder(edges)
+    def forward(self, nodes, edges, receivers, senders, graph_of=None, edge_latents=None):
+        """[V, 3] per vertex; with graph outputs, also [G, graph_outputs] per graph.
+
+        `edge_latents` [E, hidden]: the edges already encoded (`edges` is then not used).
+        """
+        v = self.node_encoder(nodes)
+        e = self.edge_encoder(edges) if edge_latents is None else edge_latents
         size = None
         if graph_of is not None:
             size = torch.bincount(graph_of).to(v.dtype).clamp_min(1.0)

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from adaptigraph.dynamics.config import ModelInputError
-from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.learned import LearnedSimulator, State
 from adaptigraph.dynamics.steps import PushSteps, cut_push
 from adaptigraph.dynamics.windows import start_state
 from adaptigraph.episodes import Episode
@@ -81,6 +81,23 @@ class Objective:
         # vertices one candidate adds to a batched rollout
         self.vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in obs.pushes) / len(obs.pushes) * windows
         self.evaluations = 0
+        if outcome == "steps":
+            self._windows()
+
+    def _windows(self) -> None:
+        """Every (push, start step) window of one candidate, push by push: its observed start, the tool's
+        next `horizon` steps, what was observed there, and its first step's edges. Each candidate's copy
+        differs only in φ, so the first step's edges and edge latents are built once, here."""
+        k = self.horizon
+        self.starts = [(j, t) for j, p in enumerate(self.obs.pushes) for t in range(p.steps - k + 1)]
+        pushes = [self.obs.pushes[j] for j, _ in self.starts]
+        unit = np.zeros(len(self.model.config.material(self.obs.material).properties))
+        self.state, self.tools = start_state(self.model, pushes, [self.obs.material] * len(pushes), [unit] * len(pushes),
+                                             [t for _, t in self.starts], k)
+        self.truth = torch.from_numpy(np.concatenate([p.object[t + 1:t + 1 + k] for p, (_, t) in zip(pushes, self.starts)],
+                                                     axis=1).astype(np.float64))  # [k, No, 3]
+        with torch.no_grad():
+            self.first = self.model.shared_edges(self.state, self.tools[0])
 
     def distance(self, pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
         return chamfer(pred, truth) if self.cost == "chamfer" else mse(pred, truth)
@@ -111,24 +128,21 @@ class Objective:
         return out
 
     def _steps(self, candidates: np.ndarray) -> np.ndarray:
-        """Every (push, start step, candidate) is one graph of a single batched `horizon`-step rollout."""
-        k = self.horizon
-        windows = [(j, b, t) for j, p in enumerate(self.obs.pushes) for b in range(len(candidates))
-                   for t in range(p.steps - k + 1)]
-        pushes = [self.obs.pushes[j] for j, _, _ in windows]
+        """Every (candidate, push, start step) is one graph of a single batched `horizon`-step rollout."""
+        k, nb, base = self.horizon, len(candidates), self.state
+        phi = torch.from_numpy(np.stack([self.model.phi_slots(self.obs.material, c) for c in candidates]))
+        state = State(base.objects.repeat(1, nb, 1), base.tools.repeat(1, nb, 1), base.object_counts * nb,
+                      base.tool_counts * nb, base.materials * nb, phi.repeat_interleave(len(self.starts), dim=0))
         with torch.no_grad():
-            state, tools = start_state(self.model, pushes, [self.obs.material] * len(windows),
-                                       [candidates[b] for _, b, _ in windows], [t for _, _, t in windows], k)
-            pred = self.model.rollout(state, tools)  # [k, all particles, 3]
-        truth = torch.from_numpy(np.concatenate([p.object[t + 1:t + 1 + k] for p, (_, _, t) in zip(pushes, windows)],
-                                                axis=1).astype(np.float64))
-        out, at = np.zeros((len(candidates), len(self.obs.pushes))), 0
-        for j, p in enumerate(self.obs.pushes):  # windows come push by push, candidate-major within a push
-            nb, nt, n = len(candidates), p.steps - k + 1, p.object.shape[1]
-            size = nb * nt * n
-            d = self.distance(pred[:, at:at + size].reshape(k, nb, nt, n, 3), truth[:, at:at + size].reshape(k, nb, nt, n, 3))
+            pred = self.model.rollout(state, self.tools.repeat(1, nb, 1), self.first.tiled(nb))  # [k, nb * No, 3]
+        pred = pred.reshape(k, nb, -1, 3)
+        out, at = np.zeros((nb, len(self.obs.pushes))), 0
+        for j, p in enumerate(self.obs.pushes):  # windows come push by push within each candidate's copy
+            nt, n = p.steps - k + 1, p.object.shape[1]
+            truth = self.truth[:, None, at:at + nt * n].reshape(k, 1, nt, n, 3).expand(k, nb, nt, n, 3)
+            d = self.distance(pred[:, :, at:at + nt * n].reshape(k, nb, nt, n, 3), truth)
             out[:, j] = d.mean(dim=(0, 2)).numpy()
-            at += size
+            at += nt * n
         return out
 
     def __call__(self, candidates: np.ndarray) -> np.ndarray:

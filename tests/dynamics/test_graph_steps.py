@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from adaptigraph.dynamics.graph import GraphParams, build_edges
+from adaptigraph.dynamics.graph import GraphParams, build_edges, tile
 from adaptigraph.dynamics.steps import step_frames
 
 
@@ -45,6 +45,22 @@ def test_no_edge_crosses_graphs():
     e = build_edges([pts, pts], [pts[:1], pts[:1]], [params, params])
     graph = lambda i: 0 if i < 5 or i == 10 else 1  # noqa: E731
     assert all(graph(r) == graph(s) for r, s in zip(e.receivers, e.senders))
+
+
+def test_tiled_edges_are_the_edges_of_the_copies_built_together():
+    """Copies of a batch side by side (every copy's objects, then every copy's tools) have the edges a
+    KD-tree finds on them, copy by copy in the original order."""
+    rng = np.random.default_rng(2)
+    objects = [rng.uniform(0, 0.1, (12, 3)), rng.uniform(0, 0.1, (7, 3))]
+    tools = [rng.uniform(0, 0.1, (2, 3)), rng.uniform(0, 0.1, (1, 3))]
+    params = [GraphParams(0.05, 4, 0.06, 3)] * 2
+    one = build_edges(objects, tools, params)
+    got = tile(one, 19, 3, copies=3)
+    want = build_edges(objects * 3, tools * 3, params * 3)
+    key = lambda e: sorted(zip(e.receivers.tolist(), e.senders.tolist(), e.tool.tolist()))  # noqa: E731
+    assert key(got) == key(want) and len(got.receivers) == 3 * len(one.receivers)
+    assert np.array_equal(got.receivers[:len(one.receivers)], one.receivers)  # copy 0 first, as built
+    assert got.senders[got.tool].min() == 3 * 19  # tools of every copy come after all objects
 
 
 def path(frames, speed=0.1, length=0.1, settle=0.5):

@@ -42,6 +42,21 @@ def test_batched_prediction_equals_one_graph_at_a_time(model):
     assert torch.allclose(together, alone, atol=1e-6)
 
 
+def test_copies_differing_in_phi_share_first_step_edges_exactly(model):
+    """A batch tiled for several φ, stepped with its edges built once (`shared_edges`), predicts what
+    each copy predicts with its own edges."""
+    windows = Windows(PUSHES, model, ahead=2)
+    state, futures, _ = windows.batch([0, 9, 17])
+    phis = [state.phi, state.phi + 0.3, state.phi - 0.4]
+    tiled = State(state.objects.repeat(1, 3, 1), state.tools.repeat(1, 3, 1), state.object_counts * 3,
+                  state.tool_counts * 3, state.materials * 3, torch.cat(phis))
+    with torch.no_grad():
+        shared = model.rollout(tiled, futures.repeat(1, 3, 1), model.shared_edges(state, futures[0]).tiled(3))
+        alone = torch.cat([model.rollout(dataclasses.replace(state, phi=phi), futures) for phi in phis], dim=1)
+    assert torch.allclose(shared, alone, atol=1e-7, rtol=0)  # 0.1 µm: float32 sums in another order
+    assert not torch.allclose(alone[:, :state.objects.shape[1]], alone[:, state.objects.shape[1]:2 * state.objects.shape[1]])
+
+
 def test_properties_change_the_prediction_and_tools_carry_no_phi(model):
     windows = Windows(PUSHES, model, ahead=1)
     state, futures, _ = windows.batch([3])
