@@ -37,8 +37,9 @@ materials:
         range: [0.005, 0.1]
         bounds: [0.001, 1.0]
         separated_by: >-
-          fast pushes, where inertia matters; in quasi-static pushing only EI/m counts, so mass and
-          stiffness are one knob (or weigh the rope)
+          no push: every force on the rope but bending acts per unit mass (gravity, table friction,
+          damping; the stick is a moving constraint), so only EI/m enters its motion, at any speed, and
+          the fitted stiffness absorbs a hidden mass exactly (EI/m kept); weigh the rope
       damping:
         unit: 1/s
         description: linear velocity damping (air drag and internal losses)

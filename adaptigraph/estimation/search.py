@@ -6,12 +6,12 @@ asked together, evaluated in one batched model rollout, and told together.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 EDGE = 0.02  # an estimate within this (normalized) distance of the domain's edge is flagged
 
@@ -87,9 +87,19 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
     """Minimize the mean over pushes of `per_push` ([B, P] normalized candidates -> [B, J] costs)."""
     import optuna
 
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # the GP's small linear algebra is slower threaded
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     started = time.perf_counter()
+    # The GP's small NumPy/SciPy linear algebra runs on a single BLAS thread: threaded, the idle OpenBLAS
+    # workers keep spinning after each ask and take the cores from the model's next evaluation. A
+    # single-candidate rollout took ~130 ms after an ask and 61 ms alone (2 cores, measured); Optuna's
+    # own OPENBLAS_NUM_THREADS switch comes too late once NumPy has loaded its BLAS.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _search(per_push, names, config, storage, study_name, started)
+
+
+def _search(per_push, names, config, storage, study_name, started) -> Estimate:
+    import optuna
+
     low, high = -config.extension, 1.0 + config.extension
     sampler = make_sampler(config, len(names))
     batch = config.gp_batch if isinstance(sampler, optuna.samplers.GPSampler) else config.batch

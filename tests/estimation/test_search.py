@@ -57,3 +57,22 @@ def test_a_flat_objective_gives_a_wide_belief():
     flat = lambda c: np.ones((len(c), 2))  # noqa: E731
     est = search(flat, ["s"], SearchConfig(trials=10, seed=0))
     assert est.std[0] == pytest.approx(1.4 / np.sqrt(12), rel=0.05)  # uniform over [-0.2, 1.2]
+
+
+def test_the_search_runs_numpy_on_one_blas_thread_and_restores_it():
+    """Threaded OpenBLAS workers left spinning after the GP's asks slow the model's next rollout ~2x."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return {d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"}
+
+    seen = []
+
+    def bowl(candidates):
+        seen.append(blas_threads())
+        return Bowl([0.4])(candidates)
+
+    before = blas_threads()
+    search(bowl, ["stiffness"], SearchConfig(trials=12, startup=8, grid=8, seed=0))
+    assert seen and all(s == {1} for s in seen)
+    assert blas_threads() == before
