@@ -99,18 +99,25 @@ def main() -> None:
     for (truth, amp), group in _groups(rows).items():
         count = Counter(r["answer"] for r in group)
         print(f"{truth[:18] + ' ' + amp:28s}" + "".join(f"{count.get(n, 0):13d}" for n in [*names, "none"]))
-    print("\nper amplitude: top-1 (answer right), top-2 (truth ranked in the first two), value within 25%")
+    absorbed = {n: e.absorbed_by for n, e in material.effects.items() if e.absorbed_by}
+    print("\nper amplitude: top-1 (answer right), top-2 (truth ranked in the first two), value within 25%; over the "
+          "effects some interaction can find" + (f" (not {', '.join(absorbed)}: see below)" if absorbed else ""))
     for amp in ("large", "small"):
-        group = [r for r in rows if r["amplitude"] == amp]
+        group = [r for r in rows if r["amplitude"] == amp and r["truth"] not in absorbed]
         top1 = np.mean([r["answer"] == r["truth"] for r in group])
         top2 = np.mean([r["truth"] in r["ranked"][:2] for r in group])
         within = np.mean([abs(r["fitted"] - r["value"]) <= 0.25 * abs(r["value"]) for r in group if r["answer"] == r["truth"]]
                          or [np.nan])
         print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}")
         for name in names:
-            sub = [r for r in group if r["truth"] == name]
+            sub = [r for r in rows if r["amplitude"] == amp and r["truth"] == name]
             print(f"    {name:15s} top-1 {np.mean([r['answer'] == name for r in sub]):.0%}, named values "
                   f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})")
+    for name, prop in absorbed.items():  # the right answer: none, with the pair reported
+        sub = [r for r in rows if r["truth"] == name]
+        told = np.mean([any({a, b} == {name, prop} for a, b in r["confusions"]) for r in sub])
+        print(f"  {name} (absorbed exactly by {prop}, declared): answered none in "
+              f"{np.mean([r['answer'] == 'none' for r in sub]):.0%} of {len(sub)}, the pair reported in {told:.0%}")
     controls = [r for r in rows if r["amplitude"] == "control"]
     unlisted = [r for r in rows if r["amplitude"] == "unlisted"]
     print(f"\nfalse alarms on controls: {np.mean([r['answer'] != 'none' for r in controls]):.0%} of {len(controls)}")

@@ -39,6 +39,10 @@ def promote_effect(source: str | Path, target: str | Path, material: str, effect
         if effect in (entry.get("properties") or {}):
             raise RegistryError(f"registry {source}: {effect!r} is already a property of {material!r}")
         raise RegistryError(f"material {material!r} has no effect {effect!r} (declared: {', '.join(effects)})")
+    if (effects[effect] or {}).get("absorbed_by"):
+        raise RegistryError(f"effect {effect!r} of {material!r} is absorbed exactly by the property "
+                            f"{effects[effect]['absorbed_by']!r}: as a property it could not be estimated apart "
+                            f"from it, and adding it cannot lower the error")
     declared = effects.pop(effect)
     prop = {"unit": declared["unit"], "description": declared.get("description", ""),
             "bounds": list(declared.get("bounds") or declared["range"]), "range": list(declared["range"]),

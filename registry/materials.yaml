@@ -40,6 +40,7 @@ materials:
           no push: every force on the rope but bending acts per unit mass (gravity, table friction,
           damping; the stick is a moving constraint), so only EI/m enters its motion, at any speed, and
           the fitted stiffness absorbs a hidden mass exactly (EI/m kept); weigh the rope
+        absorbed_by: stiffness   # tests/sim/test_rope_scene.py: doubling EI and m together changes nothing
       damping:
         unit: 1/s
         description: linear velocity damping (air drag and internal losses)

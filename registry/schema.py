@@ -80,6 +80,8 @@ class Effect(_Frozen):
     range: tuple[float, float] = Field(description="admissible values, e.g. for hidden-effect data")
     bounds: tuple[float, float] | None = Field(None, description="physical limits, when promoted to a property")
     separated_by: str = Field("", description="an interaction that brings this effect out apart from the others")
+    absorbed_by: Name | None = Field(None, description="a property whose fit takes this effect up exactly, "
+                                     "at every interaction: no data tell them apart")
 
     @model_validator(mode="after")
     def _check(self) -> Effect:
@@ -181,6 +183,10 @@ class Material(_Frozen):
         both = sorted(set(self.properties) & set(self.effects))
         if both:
             raise ValueError(f"{both} declared both as property and as effect; a name is one or the other")
+        for name, effect in self.effects.items():
+            if effect.absorbed_by is not None and effect.absorbed_by not in self.properties:
+                raise ValueError(f"effect {name!r}: absorbed_by {effect.absorbed_by!r} is not a property "
+                                 f"(properties: {', '.join(self.properties)})")
         return self
 
     def simulation_view(self) -> dict:

@@ -38,5 +38,14 @@ def build_scene(material: Material):
     return _scene_for(material.model_dump_json())
 
 
+def outline(material: Material, points, ordered: bool = False):
+    """The object's shape as points that do not depend on how it was sampled: the scene's `outline`
+    (a rope's resampled centreline), or the points themselves when the scene has none. `ordered`: the
+    points come in the simulator's own particle order."""
+    scene = _resolve(SCENES, "simulator", material.simulator)
+    shape = getattr(scene, "outline", None)
+    return shape(points, ordered) if shape is not None else points
+
+
 def push_sampler(name: str):
     return _resolve(PUSH_SAMPLERS, "push sampler", name)

@@ -11,6 +11,7 @@ from sim.rope import RopeSimulator
 SETTLE_DAMPING = 20.0  # 1/s, only while laying the rope down, so set-up ends at rest
 SETTLE_TIME = 0.5  # s of set-up before the first push (not recorded)
 WORKSPACE_FILL = 0.3  # the rope's centre lies in the central 30% of the workspace
+OUTLINE_SPACING = 0.001  # m between the points of a rope's outline: far below the 7-9 mm between particles
 
 
 def rope_centreline(length: float, count: int, curvature: float, rng: np.random.Generator) -> np.ndarray:
@@ -67,6 +68,23 @@ class RopeScene:
         chain = resample_polyline(points[order_chain(points)][:, :2], self.material.particles.simulated)
         positions = np.concatenate([chain, np.full((len(chain), 1), self.radius)], axis=1)
         self.sim.reset(positions, self.radius, params)
+
+    @staticmethod
+    def outline(points: np.ndarray, ordered: bool = False) -> np.ndarray:
+        """[K, 3] the centreline through `points` resampled every `OUTLINE_SPACING`: the rope's shape,
+        whichever points along it were sampled.
+
+        Chamfer between two sets of particles also counts how differently they fall along the same rope:
+        40 simulated against 30 recorded particles of one rope state are ~2.7 mm apart (median over
+        replays with the true parameters), their outlines 1.1 mm (measured).
+
+        Args:
+            points: [N, 3] m, any order (`ordered`: already in order along the rope, e.g. simulated).
+        """
+        points = np.asarray(points, np.float64)
+        chain = points if ordered else points[order_chain(points)]
+        length = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum())
+        return resample_polyline(chain, max(2, int(np.ceil(length / OUTLINE_SPACING)) + 1))
 
     def positions(self) -> np.ndarray:
         """[N, 3] simulated particle centres, m."""

@@ -26,7 +26,8 @@ from tasks.tracking import (
 
 COMPARE_CODE = ("adaptigraph.discovery", "adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes",
                 "adaptigraph.metrics")
-PROBE_CODE = ("adaptigraph.discovery", "sim", "registry", "adaptigraph.episodes", "adaptigraph.metrics")
+PROBE_CODE = ("adaptigraph.discovery", "sim", "registry", "adaptigraph.episodes", "adaptigraph.metrics",
+              "adaptigraph.pointcloud")
 NULL_PROBE_OBJECTS = 6  # simulated objects without a hidden effect the physics null is measured on
 NULL_PROBE_SEED = 1_000_003  # their seed: far from the seeds of data sets and measurements
 

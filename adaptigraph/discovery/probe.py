@@ -1,10 +1,11 @@
 """Which declared effect is missing: refit each candidate in the simulator and score it against a null.
 
 The physics probe: every recorded push is replayed in the material's simulator from its recorded
-start state (sim/replay.py). First the object's properties φ are fitted per object with every effect
-at its default (the base). Then each candidate effect, one at a time, is fitted as one value shared
-by all objects, on the first pushes of each object, and scored by the share of the base's error it
-removes on the other pushes (held out). The same procedure on data with no hidden effect (the null)
+start state (sim/replay.py) and compared with the recording as shapes (`sim.outline`). First the
+object's properties φ are fitted per object with every effect at its default (the base). Then each
+candidate effect, one at a time, is fitted as one value shared by all objects, with φ refitted per
+object at every value tried (effects and properties trade off), on the first pushes of each object,
+and scored by the share of the base's error it removes on the other pushes (held out). The same procedure on data with no hidden effect (the null)
 gives the gain that fitting freedom alone buys; a candidate counts only when its gain clears the
 null's 99th percentile. Signatures (how the outcome moves when a knob moves) tell which candidates,
 or which candidate and property, the data cannot tell apart.
@@ -23,6 +24,9 @@ from registry import Material
 from registry.schema import from_unit
 
 MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
+PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined to 1/16 of a grid step
+REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
+BRACKET_MOVES = 2  # times a candidate's bracket of three values may move towards a better end
 FRAMES = 6  # recorded frames per push a replay is compared at (the pushing phase too, not only the end)
 
 
@@ -102,12 +106,17 @@ def check_frames(push) -> np.ndarray:
 
 
 class _Replayer:
-    """Errors of parameter settings on every push: mean Chamfer over the check frames, replayed in batches."""
+    """Errors of parameter settings on every push: the mean over the check frames of the Chamfer between
+    the simulated and the recorded object's outlines (shapes, whatever points sampled them), in batches."""
 
-    def __init__(self, replays, episodes: list[Episode]):
-        self.replays, self.episodes = replays, episodes
+    def __init__(self, replays, episodes: list[Episode], material: Material):
+        from sim import outline
+
+        self.replays, self.episodes, self.material = replays, episodes, material
         self.split = [max(1, len(e.pushes) // 2) for e in episodes]
         self.frames = [[check_frames(p) for p in e.pushes] for e in episodes]
+        self.recorded = [[[outline(material, p.object[f]) for f in frames] for p, frames in zip(e.pushes, per_push)]
+                         for e, per_push in zip(episodes, self.frames)]
 
     def run(self, settings: list[list[dict[str, float]]]) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
         """settings[s][e]: the parameters of object e in setting s -> per setting: per push the simulated
@@ -118,13 +127,15 @@ class _Replayer:
                 for k, push in enumerate(episode.pushes):
                     jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
                     index.append((s, e, k))
+        from sim import outline
+
         states = self.replays.run(jobs)
         out_states = [[] for _ in settings]
         out_errors = [[] for _ in settings]
         for (s, e, k), sim in zip(index, states):
-            recorded = self.episodes[e].pushes[k].object[self.frames[e][k]]
             out_states[s].append(sim)
-            out_errors[s].append(np.mean([_cd(a, b) for a, b in zip(sim, recorded)]))
+            out_errors[s].append(np.mean([_cd(outline(self.material, a, ordered=True), b)
+                                          for a, b in zip(sim, self.recorded[e][k])]))
         return out_states, [np.asarray(x) for x in out_errors]
 
     def masks(self) -> tuple[np.ndarray, np.ndarray]:
@@ -171,7 +182,7 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
     from sim.replay import Replays
 
     with Replays(material, config.workers) as replays:
-        return _probe(material, episodes, config, names, _Replayer(replays, episodes), progress)
+        return _probe(material, episodes, config, names, _Replayer(replays, episodes, material), progress)
 
 
 def _probe(material, episodes, config, names, rep, progress) -> Probe:
@@ -185,32 +196,100 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
                   for (name, q), u in zip(props, phi_unit)}
         return material.physical_parameters(values, effects)
 
-    def per_object_fit(errors: list[np.ndarray], grid: np.ndarray) -> np.ndarray:
-        """[E] the refined value of each object from its fit-push errors on the grid."""
-        costs = np.array([[err[(owner == e) & fit_mask].mean() for e in range(len(episodes))] for err in errors])
-        return np.array([_refine(grid, costs[:, e]) for e in range(len(episodes))])
-
-    # base: φ per object (one property after the other, the others held), every effect at its default
     grid = np.linspace(-config.extension, 1 + config.extension, config.property_grid)
     step = grid[1] - grid[0]
-    phi = np.full((len(episodes), len(props)), 0.5)
+
+    def fit_properties(start: np.ndarray, effects: dict[str, float] | None = None):
+        """[E, P] φ per object, one property after the other (the others held) on the grid, with `effects`;
+        and per property the grid's replays."""
+        phi, replays = start.copy(), []
+        for d in range(len(props)):
+            settings = []
+            for g in grid:
+                trial = phi.copy()
+                trial[:, d] = g
+                settings.append([params(row, effects) for row in trial])
+            finals_grid, errors_grid = rep.run(settings)
+            costs = np.array([[err[(owner == e) & fit_mask].mean() for e in range(len(episodes))]
+                              for err in errors_grid])  # [grid, E]
+            phi[:, d], best = grid[np.argmin(costs, axis=0)], costs.min(axis=0)
+            # the landscape is sharp (one grid step moved a replay by 5 mm): halve the step around each
+            # object's best, both sides at once for every object, `PROPERTY_HALVINGS` times
+            for r in range(1, PROPERTY_HALVINGS + 1):
+                for side in (-1.0, 1.0):
+                    trial = phi.copy()
+                    trial[:, d] = np.clip(phi[:, d] + side * step / 2 ** r, grid[0], grid[-1])
+                    _, (err,) = rep.run([[params(row, effects) for row in trial]])
+                    cost = np.array([err[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
+                    better = cost < best
+                    phi[better, d], best[better] = trial[better, d], cost[better]
+            replays.append(finals_grid)
+        return phi, replays
+
+    # base: φ per object, every effect at its default
+    say(f"base: {', '.join(p for p, _ in props)} on {len(episodes)} object(s)")
+    phi, grid_replays = fit_properties(np.full((len(episodes), len(props)), 0.5))
     offsets_ = np.concatenate([[0], np.cumsum([len(e.pushes) for e in episodes])])
     signatures = {}
     for d, (prop, _) in enumerate(props):
-        say(f"base: {prop} on {len(episodes)} object(s)")
-        settings = []
-        for g in grid:
-            trial = phi.copy()
-            trial[:, d] = g
-            settings.append([params(row) for row in trial])
-        finals_grid, errors_grid = rep.run(settings)
-        phi[:, d] = per_object_fit(errors_grid, grid)
+        finals_grid = grid_replays[d]
         # the property's signature: the outcome's change per unit φ around each object's fit
         upper = np.clip(np.searchsorted(grid, phi[:, d]), 1, len(grid) - 1)
         sig = [(finals_grid[upper[e]][k] - finals_grid[upper[e] - 1][k]).ravel() / step
                for e in range(len(episodes)) for k in range(offsets_[e], offsets_[e + 1]) if fit_mask[k]]
         signatures[prop] = _unit(np.concatenate(sig))
     _, (base,) = rep.run([[params(p) for p in phi]])
+
+    def local_fit(start: np.ndarray, effects: dict[str, float]) -> tuple[float, np.ndarray, np.ndarray]:
+        """φ per object from `start` by pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1
+        times), with `effects`: (mean fit cost, [pushes] errors at each object's φ, [E, P] φ)."""
+        phi_v = start.copy()
+        _, (err,) = rep.run([[params(row, effects) for row in phi_v]])
+        err = err.copy()
+        cost = np.array([err[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
+        for d in range(len(props)):
+            for r in range(REFIT_HALVINGS):
+                for side in (-1.0, 1.0):
+                    trial = phi_v.copy()
+                    trial[:, d] = np.clip(phi_v[:, d] + side * step / 2 ** r, grid[0], grid[-1])
+                    _, (e_trial,) = rep.run([[params(row, effects) for row in trial]])
+                    c = np.array([e_trial[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
+                    for e in np.flatnonzero(c < cost):
+                        phi_v[e, d], cost[e] = trial[e, d], c[e]
+                        err[owner == e] = e_trial[owner == e]
+        return float(err[fit_mask].mean()), err, phi_v
+
+    def profile_search(name: str, values: np.ndarray, coarse: np.ndarray):
+        """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
+        (properties and effects trade off: a hidden tilt is partly fitted as stiffness by the base).
+        Starts from the best three of the coarse grid (at the base's φ), moves the bracket while its end
+        is best, then tries the parabola's vertex. Returns (value, [pushes] errors)."""
+        say(f"candidate {name}: {', '.join(p for p, _ in props)} refitted along the value")
+        lo, hi = material.effects[name].range
+        spacing = values[1] - values[0]
+        tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
+
+        def at(v: float, start: np.ndarray):
+            v = float(np.clip(v, lo, hi))
+            if v not in tried:
+                tried[v] = local_fit(start, {name: v})
+            return tried[v]
+
+        centre = float(values[int(np.argmin(coarse))])
+        for _ in range(1 + BRACKET_MOVES):
+            for v in (centre - spacing, centre, centre + spacing):
+                at(v, phi)
+            near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
+            best = min(near, key=lambda v: tried[v][0])
+            if best == centre or best in (lo, hi):
+                break
+            centre = best
+        near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
+        if len(near) == 3:
+            vertex = _refine(np.array(near), np.array([tried[v][0] for v in near]))
+            at(vertex, tried[centre][2])
+        best = min(tried, key=lambda v: tried[v][0])
+        return best, tried[best][1]
 
     results = []
     rng = np.random.default_rng(config.seed)
@@ -222,19 +301,7 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
         say(f"candidate {name}: {len(values)} values")
         finals, errors = rep.run([[params(p, {name: v}) for p in phi] for v in values])
         fit_cost = np.array([err[fit_mask].mean() for err in errors])
-        # refine around the grid's best: halfway to each neighbour, then the parabola through the best three
-        i = int(np.argmin(fit_cost))
-        near = [0.5 * (values[i] + values[j]) for j in (i - 1, i + 1) if 0 <= j < len(values)]
-        _, extra = rep.run([[params(p, {name: v}) for p in phi] for v in near])
-        tried = np.concatenate([values, near])
-        costs = np.concatenate([fit_cost, [e[fit_mask].mean() for e in extra]])
-        order = np.argsort(tried)
-        all_errors = [*errors, *extra]
-        best = _refine(tried[order], costs[order])
-        (_, (at_best,)) = rep.run([[params(p, {name: best}) for p in phi]])
-        if at_best[fit_mask].mean() > costs.min():  # the parabola's vertex was worse than the best tried
-            best = float(tried[int(np.argmin(costs))])
-            at_best = all_errors[int(np.argmin(costs))]
+        best, at_best = profile_search(name, values, fit_cost)
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
@@ -274,9 +341,10 @@ def absorbed(result: Probe, properties) -> set[str]:
             if (a in properties) != (b in properties)}
 
 
-def answer(result: Probe, properties=()) -> str:
-    """The best candidate clearing its null and not confounded with a property, or "none"."""
-    skip = absorbed(result, set(properties))
+def answer(result: Probe, properties=(), declared_absorbed=()) -> str:
+    """The best candidate clearing its null and not confounded with a property (in these data, or
+    declared so in the registry: `declared_absorbed`), or "none"."""
+    skip = absorbed(result, set(properties)) | set(declared_absorbed)
     for c in result.candidates:
         if c.clears_null and c.effect not in skip:
             return c.effect
@@ -305,7 +373,16 @@ def diagnose(material: Material, episodes: list[Episode], null: Probe, config: P
         hints = [f"{n}: {material.effects[n].separated_by}" for n in (a, b)
                  if n in material.effects and material.effects[n].separated_by]
         confusions.append({"a": a, "b": b, "cos": cos, "separate_by": "; ".join(hints) or "no declared interaction"})
-    return Diagnosis(answer(result, material.properties), result, confusions)
+    # effects the registry declares absorbed by a property: reported whatever these data show
+    declared = {n: e.absorbed_by for n, e in material.effects.items()
+                if e.absorbed_by and n in {c.effect for c in result.candidates}}
+    for name, prop in declared.items():
+        if not any({c["a"], c["b"]} == {name, prop} for c in confusions):
+            sig = result.signatures
+            cos = abs(float(sig[name] @ sig[prop])) if name in sig and prop in sig else float("nan")
+            confusions.append({"a": prop, "b": name, "cos": cos, "separate_by": f"{name}: {material.effects[name].separated_by}"
+                               if material.effects[name].separated_by else "no interaction (declared absorbed)"})
+    return Diagnosis(answer(result, material.properties, declared), result, confusions)
 
 
 def probe_to_dict(p: Probe) -> dict:

@@ -98,8 +98,11 @@ def test_diagnose_names_the_hidden_tilt_and_answers_none_on_the_control(setup, c
     assert code == 0, tilted
     assert tilted["answer"] == "table_tilt", tilted["ranking"]
     assert tilted["ranking"][0]["effect"] == "table_tilt"
-    assert 0.3 * 0.75 <= tilted["ranking"][0]["value"] <= 0.3 * 1.25
+    # one fit push per rope: the protocol's ±25% is measured by bench/bench_discovery.py on more data
+    assert 0.3 * 0.7 <= tilted["ranking"][0]["value"] <= 0.3 * 1.3
     assert {r["effect"] for r in tilted["ranking"]} == {"table_friction", "mass", "damping", "table_tilt"}
+    # the registry declares rope mass absorbed by stiffness (only EI/m moves a rope): always reported
+    assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in tilted["confusions"])
     assert "which effect is missing" in Path(tilted["report"]).read_text()
     code, control = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
                                       str(files["control"]), "--pushes", "1", "--trials", "4", "--workers", "2",

@@ -31,6 +31,28 @@ def test_resample_polyline_spacing_is_equal_and_ends_are_kept():
     assert gaps.std() / gaps.mean() < 0.05
 
 
+def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():
+    """Chamfer between outlines compares shapes: 30 farthest-point samples of a 40-particle rope match its
+    outline to a fraction of a millimetre (the particles themselves are mm apart), and a 2 mm shift shows.
+    The rope bends at up to 10 /m, the registry's largest initial curvature."""
+    import torch
+
+    from adaptigraph.metrics import chamfer
+    from adaptigraph.pointcloud import farthest_point_indices
+    from registry import get_material
+    from sim import outline
+
+    rope = get_material("rope")
+    t = np.linspace(0, 1, 30)
+    full = resample_polyline(np.stack([0.27 * t, 0.02 * np.sin(6 * t), np.full(30, 0.005)], axis=1), 40)
+    sampled = full[np.random.default_rng(0).permutation(farthest_point_indices(full, 30))]
+    cd = lambda a, b: float(chamfer(torch.from_numpy(a), torch.from_numpy(b)))  # noqa: E731
+    assert cd(full, sampled) > 1e-3
+    assert cd(outline(rope, full, ordered=True), outline(rope, sampled)) < 3e-4
+    shifted = outline(rope, sampled + [0.0, 0.002, 0.0])
+    assert 3e-3 < cd(outline(rope, full, ordered=True), shifted) < 4.2e-3  # both directions summed: ~2 x 2 mm
+
+
 def residuals(rng, pushes=10, per_push=200, bias=None, scale=0.003):
     n = pushes * per_push
     res = rng.normal(scale=scale, size=(n, 3))
@@ -69,4 +91,11 @@ def test_promote_effect_moves_it_to_the_properties_and_keeps_comments(tmp_path):
 def test_promote_effect_rejects_an_undeclared_effect_and_writes_nothing(tmp_path):
     with pytest.raises(RegistryError, match=r"no effect 'glue'.*declared: table_friction, mass, damping, table_tilt"):
         promote_effect(DEFAULT_PATH, tmp_path / "registry.yaml", "rope", "glue")
+    assert not (tmp_path / "registry.yaml").exists()
+
+
+def test_an_effect_a_property_absorbs_exactly_is_not_promoted(tmp_path):
+    """Rope mass: only EI/m enters the motion, so as a property it could never be told from stiffness."""
+    with pytest.raises(RegistryError, match=r"'mass' of 'rope' is absorbed exactly by the property 'stiffness'"):
+        promote_effect(DEFAULT_PATH, tmp_path / "registry.yaml", "rope", "mass")
     assert not (tmp_path / "registry.yaml").exists()
