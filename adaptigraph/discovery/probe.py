@@ -26,6 +26,7 @@ from registry.schema import from_unit
 MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
 PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined to 1/16 of a grid step
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
+PROFILED = 2  # candidates given the profile search, those whose coarse grid lowers the fit cost most
 BRACKET_MOVES = 2  # times a candidate's bracket of three values may move towards a better end
 FRAMES = 6  # recorded frames per push a replay is compared at (the pushing phase too, not only the end)
 
@@ -199,9 +200,33 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
     grid = np.linspace(-config.extension, 1 + config.extension, config.property_grid)
     step = grid[1] - grid[0]
 
+    def per_object(err: np.ndarray) -> np.ndarray:
+        """[E] each object's mean error on its fit pushes."""
+        return np.array([err[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
+
+    def pattern_search(phis, effects, costs, errs, first: float, halvings: int) -> None:
+        """Move each lane's per-object φ by ± first / 2^r (r < `halvings`) wherever its fit cost falls,
+        property by property; every lane and both sides run in one batch of replays. A lane is one effect
+        setting (`effects[lane]`); phis [E, P], costs [E] and errs [pushes] are updated in place."""
+        for d in range(len(props)):
+            for r in range(halvings):
+                trials, settings = [], []
+                for lane, phi_l in enumerate(phis):
+                    for side in (-1.0, 1.0):
+                        t = phi_l.copy()
+                        t[:, d] = np.clip(phi_l[:, d] + side * first / 2 ** r, grid[0], grid[-1])
+                        trials.append((lane, t))
+                        settings.append([params(row, effects[lane]) for row in t])
+                _, errors = rep.run(settings)
+                for (lane, t), err in zip(trials, errors):
+                    c = per_object(err)
+                    for e in np.flatnonzero(c < costs[lane]):
+                        phis[lane][e, d], costs[lane][e] = t[e, d], c[e]
+                        errs[lane][owner == e] = err[owner == e]
+
     def fit_properties(start: np.ndarray, effects: dict[str, float] | None = None):
-        """[E, P] φ per object, one property after the other (the others held) on the grid, with `effects`;
-        and per property the grid's replays."""
+        """[E, P] φ per object, one property after the other (the others held) on the grid, then refined,
+        with `effects`; and per property the grid's replays."""
         phi, replays = start.copy(), []
         for d in range(len(props)):
             settings = []
@@ -210,20 +235,14 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
                 trial[:, d] = g
                 settings.append([params(row, effects) for row in trial])
             finals_grid, errors_grid = rep.run(settings)
-            costs = np.array([[err[(owner == e) & fit_mask].mean() for e in range(len(episodes))]
-                              for err in errors_grid])  # [grid, E]
+            costs = np.array([per_object(err) for err in errors_grid])  # [grid, E]
             phi[:, d], best = grid[np.argmin(costs, axis=0)], costs.min(axis=0)
-            # the landscape is sharp (one grid step moved a replay by 5 mm): halve the step around each
-            # object's best, both sides at once for every object, `PROPERTY_HALVINGS` times
-            for r in range(1, PROPERTY_HALVINGS + 1):
-                for side in (-1.0, 1.0):
-                    trial = phi.copy()
-                    trial[:, d] = np.clip(phi[:, d] + side * step / 2 ** r, grid[0], grid[-1])
-                    _, (err,) = rep.run([[params(row, effects) for row in trial]])
-                    cost = np.array([err[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
-                    better = cost < best
-                    phi[better, d], best[better] = trial[better, d], cost[better]
             replays.append(finals_grid)
+        errs = np.zeros(len(owner))
+        # the landscape is sharp (one grid step moved a replay by 5 mm): halve the step around each
+        # object's best, `PROPERTY_HALVINGS` times (best is each object's cost at its grid value)
+        best = per_object(rep.run([[params(row, effects) for row in phi]])[1][0]) if len(props) > 1 else best
+        pattern_search([phi], [effects], [best], [errs], step / 2, PROPERTY_HALVINGS)
         return phi, replays
 
     # base: φ per object, every effect at its default
@@ -240,24 +259,16 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
         signatures[prop] = _unit(np.concatenate(sig))
     _, (base,) = rep.run([[params(p) for p in phi]])
 
-    def local_fit(start: np.ndarray, effects: dict[str, float]) -> tuple[float, np.ndarray, np.ndarray]:
-        """φ per object from `start` by pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1
-        times), with `effects`: (mean fit cost, [pushes] errors at each object's φ, [E, P] φ)."""
-        phi_v = start.copy()
-        _, (err,) = rep.run([[params(row, effects) for row in phi_v]])
-        err = err.copy()
-        cost = np.array([err[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
-        for d in range(len(props)):
-            for r in range(REFIT_HALVINGS):
-                for side in (-1.0, 1.0):
-                    trial = phi_v.copy()
-                    trial[:, d] = np.clip(phi_v[:, d] + side * step / 2 ** r, grid[0], grid[-1])
-                    _, (e_trial,) = rep.run([[params(row, effects) for row in trial]])
-                    c = np.array([e_trial[(owner == e) & fit_mask].mean() for e in range(len(episodes))])
-                    for e in np.flatnonzero(c < cost):
-                        phi_v[e, d], cost[e] = trial[e, d], c[e]
-                        err[owner == e] = e_trial[owner == e]
-        return float(err[fit_mask].mean()), err, phi_v
+    def local_fits(start: np.ndarray, name: str, values: list[float]) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """Per value of effect `name`: φ per object from `start` by pattern search (a grid step either side,
+        halved `REFIT_HALVINGS` - 1 times), all values in the same batches: (mean fit cost, [pushes]
+        errors at each object's φ, [E, P] φ)."""
+        effects = [{name: v} for v in values]
+        _, errors = rep.run([[params(row, eff) for row in start] for eff in effects])
+        phis, errs = [start.copy() for _ in values], [err.copy() for err in errors]
+        costs = [per_object(err) for err in errs]
+        pattern_search(phis, effects, costs, errs, step, REFIT_HALVINGS)
+        return [(float(err[fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
 
     def profile_search(name: str, values: np.ndarray, coarse: np.ndarray):
         """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
@@ -269,16 +280,14 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
         spacing = values[1] - values[0]
         tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
 
-        def at(v: float, start: np.ndarray):
-            v = float(np.clip(v, lo, hi))
-            if v not in tried:
-                tried[v] = local_fit(start, {name: v})
-            return tried[v]
+        def fit(vs, start: np.ndarray) -> None:
+            new = sorted({float(np.clip(v, lo, hi)) for v in vs} - set(tried))
+            for v, result in zip(new, local_fits(start, name, new) if new else []):
+                tried[v] = result
 
         centre = float(values[int(np.argmin(coarse))])
         for _ in range(1 + BRACKET_MOVES):
-            for v in (centre - spacing, centre, centre + spacing):
-                at(v, phi)
+            fit((centre - spacing, centre, centre + spacing), phi)
             near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
             best = min(near, key=lambda v: tried[v][0])
             if best == centre or best in (lo, hi):
@@ -286,8 +295,7 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
             centre = best
         near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
         if len(near) == 3:
-            vertex = _refine(np.array(near), np.array([tried[v][0] for v in near]))
-            at(vertex, tried[centre][2])
+            fit([_refine(np.array(near), np.array([tried[v][0] for v in near]))], tried[centre][2])
         best = min(tried, key=lambda v: tried[v][0])
         return best, tried[best][1]
 
@@ -295,13 +303,24 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
     rng = np.random.default_rng(config.seed)
     held = np.flatnonzero(held_mask)
     draws = rng.integers(0, len(held), size=(config.bootstrap, len(held)))
+    coarse = {}
     for name in names:
         effect = material.effects[name]
         values = np.unique(np.concatenate([np.linspace(*effect.range, config.effect_grid), [effect.default]]))
         say(f"candidate {name}: {len(values)} values")
         finals, errors = rep.run([[params(p, {name: v}) for p in phi] for v in values])
-        fit_cost = np.array([err[fit_mask].mean() for err in errors])
-        best, at_best = profile_search(name, values, fit_cost)
+        coarse[name] = (values, finals, errors, np.array([err[fit_mask].mean() for err in errors]))
+    # the candidates whose coarse grid lowers the fit cost most get the profile search (φ refitted along the
+    # value), the others their coarse best: the search costs ~3 coarse grids a candidate
+    drop = {n: c[3][int(np.flatnonzero(c[0] == material.effects[n].default)[0])] - c[3].min() for n, c in coarse.items()}
+    profiled = set(sorted(drop, key=lambda n: -drop[n])[:PROFILED])
+    for name in names:
+        effect = material.effects[name]
+        values, finals, errors, fit_cost = coarse[name]
+        if name in profiled:
+            best, at_best = profile_search(name, values, fit_cost)
+        else:
+            best, at_best = float(values[int(np.argmin(fit_cost))]), errors[int(np.argmin(fit_cost))]
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
