@@ -257,13 +257,12 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
         sig = [(finals_grid[upper[e]][k] - finals_grid[upper[e] - 1][k]).ravel() / step
                for e in range(len(episodes)) for k in range(offsets_[e], offsets_[e + 1]) if fit_mask[k]]
         signatures[prop] = _unit(np.concatenate(sig))
-    _, (base,) = rep.run([[params(p) for p in phi]])
 
     def local_fits(start: np.ndarray, name: str, values: list[float]) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """Per value of effect `name`: φ per object from `start` by pattern search (a grid step either side,
         halved `REFIT_HALVINGS` - 1 times), all values in the same batches: (mean fit cost, [pushes]
         errors at each object's φ, [E, P] φ)."""
-        effects = [{name: v} for v in values]
+        effects = [{name: v} if name is not None else None for v in values]
         _, errors = rep.run([[params(row, eff) for row in start] for eff in effects])
         phis, errs = [start.copy() for _ in values], [err.copy() for err in errors]
         costs = [per_object(err) for err in errs]
@@ -298,6 +297,11 @@ def _probe(material, episodes, config, names, rep, progress) -> Probe:
             fit([_refine(np.array(near), np.array([tried[v][0] for v in near]))], tried[centre][2])
         best = min(tried, key=lambda v: tried[v][0])
         return best, tried[best][1]
+
+    # the base refined by the same search the candidates' refits use, so that a candidate's gain is its
+    # effect's and not a better φ search's
+    (_, _, phi), = local_fits(phi, None, [None])
+    _, (base,) = rep.run([[params(p) for p in phi]])
 
     results = []
     rng = np.random.default_rng(config.seed)
