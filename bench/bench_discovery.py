@@ -5,8 +5,10 @@
 For every declared effect at two amplitudes (near the end of its range, and a small step from its
 default), for every seed, hidden-effect measurements are simulated and diagnosed against one simulated
 null; controls (no hidden effect) and an effect that is not on the list (2 mm sensor noise) are
-diagnosed the same way. Prints the confusion matrix, top-1/top-2 accuracy per amplitude, the false-alarm
-rate on controls, the recovered effect values against the truth, and the wall time.
+diagnosed the same way. Prints the confusion matrix, top-1/top-2 accuracy per amplitude (over the effects
+some interaction can find; one the registry declares `absorbed_by` a property is scored apart: its right
+answer is "none" with the pair reported), the false-alarm rate on controls, the recovered effect values
+against the truth, and the wall time.
 """
 
 from __future__ import annotations
