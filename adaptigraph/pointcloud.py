@@ -1,8 +1,13 @@
-"""Point-set operations shared by simulators and models: farthest-point sampling."""
+"""Point-set operations shared by simulators and models: farthest-point sampling, ordering, resampling and
+smoothing of sampled curves."""
 
 from __future__ import annotations
 
 import numpy as np
+
+# generalized cross-validation's degrees of freedom counted 1.4 times (Kim and Gu 2004): plain GCV
+# undersmoothed noisy rope samples now and then, their length 10% too long (measured on 2 mm noise)
+GCV_GAMMA = 1.4
 
 
 def farthest_point_indices(points: np.ndarray, count: int) -> np.ndarray:
@@ -71,3 +76,51 @@ def resample_polyline(points: np.ndarray, count: int) -> np.ndarray:
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     target = np.linspace(0.0, s[-1], count)
     return np.stack([np.interp(target, s, points[:, d]) for d in range(points.shape[1])], axis=1)
+
+
+
+def _second_differences(s: np.ndarray) -> np.ndarray:
+    """[N - 2, N] second divided differences over the parameter values `s` (increasing)."""
+    n = len(s)
+    h = np.diff(s)
+    d = np.zeros((n - 2, n))
+    rows = np.arange(n - 2)
+    d[rows, rows] = 2 / (h[:-1] * (h[:-1] + h[1:]))
+    d[rows, rows + 1] = -2 / (h[:-1] * h[1:])
+    d[rows, rows + 2] = 2 / (h[1:] * (h[:-1] + h[1:]))
+    return d
+
+
+def smooth_curve(points: np.ndarray, count: int) -> np.ndarray:
+    """[count, D] points equally spaced by arc length along a smooth curve through `points` (in order along it).
+
+    The points are smoothed by penalized least squares (a Whittaker smoother: squared second divided
+    differences over chord length), with the weight of the penalty chosen by generalized cross-validation
+    shared by all coordinates, so noise-free samples are kept (interpolated) and noisy ones smoothed
+    as much as their scatter asks; then a natural cubic spline through them is resampled. A polyline
+    through sparse samples would put the whole curvature into its corners: a rope rebuilt so from 30 of
+    its 40 particles moved 9 mm on its own where its recording lay still (measured).
+    """
+    from scipy.interpolate import CubicSpline
+
+    points = np.asarray(points, np.float64)
+    if len(points) >= 2:
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9])
+        points = points[keep]
+    if len(points) < 4:
+        return resample_polyline(points, count) if len(points) >= 2 else np.repeat(points, count, axis=0)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    d = _second_differences(s)
+    e, u = np.linalg.eigh(d.T @ d)
+    e = np.clip(e, 0.0, None)
+    coef = u.T @ (points - points.mean(axis=0))  # [N, D] in the penalty's eigenbasis
+    lam = np.logspace(-5, 5, 41)[:, None] / max(float(e.mean()), 1e-300)  # [L, 1]
+    shrink = lam * e[None, :] / (1 + lam * e[None, :])  # [L, N]: the share of each mode removed
+    rss = (shrink ** 2) @ (coef ** 2).sum(axis=1)  # [L]
+    dof = (1 / (1 + lam * e[None, :])).sum(axis=1)
+    n = len(points)
+    gcv = n * rss / np.maximum(n - GCV_GAMMA * dof, 1e-12) ** 2
+    best = int(np.argmin(gcv))
+    smooth = points - u @ (shrink[best][:, None] * coef)
+    dense = CubicSpline(s, smooth, bc_type="natural")(np.linspace(0.0, s[-1], max(4 * count, 8 * n)))
+    return resample_polyline(dense, count)

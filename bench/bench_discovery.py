@@ -58,6 +58,7 @@ def main() -> None:
     parser.add_argument("--null-objects", type=int, default=6)
     parser.add_argument("--tool-speed", type=float, help="m/s of the measured pushes (and the null's)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
     args = parser.parse_args()
     material = get_material(args.material)
     if args.tool_speed:
@@ -74,9 +75,13 @@ def main() -> None:
     cases += [(name, amp, value, s) for name, e in material.effects.items()
               for amp, value in amplitudes(e).items() for s in range(args.seeds)]
     cases += [("unlisted: sensor noise 2 mm", "unlisted", None, s) for s in range(args.seeds)]
+    chosen = list(enumerate(cases))  # a case's index fixes its data seed, whichever cases run
+    if args.only:
+        keep = {x.strip() for x in args.only.split(",")}
+        chosen = [(k, c) for k, c in chosen if c[0] in keep or c[1] in keep]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for k, (truth, amp, value, seed) in enumerate(cases):
+        for n, (k, (truth, amp, value, seed)) in enumerate(chosen):
             effects = {truth: value} if value is not None else {}
             path = Path(tmp) / f"case{k}.h5"
             write_measurements(material, effects, args.episodes, args.pushes, 5000 + 37 * k + seed, path,
@@ -90,7 +95,7 @@ def main() -> None:
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
                          "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions]})
-            print(f"[{k + 1}/{len(cases)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
+            print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
                   f"{result.answer}; ranking {', '.join(ranked)}; fitted {fitted:.3g} "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     names = list(material.effects)
@@ -113,10 +118,14 @@ def main() -> None:
         print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}")
         for name in names:
             sub = [r for r in rows if r["amplitude"] == amp and r["truth"] == name]
+            if not sub:
+                continue
             print(f"    {name:15s} top-1 {np.mean([r['answer'] == name for r in sub]):.0%}, named values "
                   f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})")
     for name, prop in absorbed.items():  # the right answer: none, with the pair reported
         sub = [r for r in rows if r["truth"] == name]
+        if not sub:
+            continue
         told = np.mean([any({a, b} == {name, prop} for a, b in r["confusions"]) for r in sub])
         print(f"  {name} (absorbed exactly by {prop}, declared): answered none in "
               f"{np.mean([r['answer'] == 'none' for r in sub]):.0%} of {len(sub)}, the pair reported in {told:.0%}")

@@ -51,6 +51,21 @@ def probe_settings() -> dict:
     return settings
 
 
+def null_material(material, episodes):
+    """The material as the physics null simulates it: pushed at the measurements' tool speed (median over
+    their pushes, to 1 mm/s), so the null's pushes are as fast as the measured ones. Speed decides what
+    the data can tell apart (a rope's slide after the stick stops shows friction only when fast)."""
+    import numpy as np
+
+    from sim.replay import tool_motion
+
+    speeds = [tool_motion(p)[2] for e in episodes for p in e.pushes]
+    speed = round(float(np.median([v for v in speeds if v > 0] or [material.interaction.tool_speed])), 3)
+    if speed == material.interaction.tool_speed:
+        return material
+    return material.model_copy(update={"interaction": material.interaction.model_copy(update={"tool_speed": speed})})
+
+
 @flow(name="compare")
 def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
             parent_run_id: str | None = None, tracking: dict | None = None,
@@ -86,8 +101,10 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
     material = get_material(info["datasets"][0]["material"])
     settings, workers = probe_settings(), workers or os.cpu_count() or 1
     with EpisodeReader(measurements) as reader:
-        pushes_per_object = max(len(e.pushes) for e in reader)
-    null = null_probe(material.model_dump_json(), null_objects, pushes_per_object, NULL_PROBE_SEED, settings, workers)
+        episodes = list(reader)
+    pushes_per_object = max(len(e.pushes) for e in episodes)
+    null = null_probe(null_material(material, episodes).model_dump_json(), null_objects, pushes_per_object,
+                      NULL_PROBE_SEED, settings, workers)
     view = {"rollout Chamfer, measured (mm)": 1e3 * compared["summary"]["rollout_chamfer"],
             "rollout Chamfer, null (mm)": 1e3 * compared["null_summary"]["rollout_chamfer"],
             "flagged atlas groups": ", ".join(compared["flagged"]) or "none"}

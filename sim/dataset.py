@@ -20,8 +20,12 @@ def _work(job: tuple[str, int, int, int, dict | None]) -> Episode:
 
 
 def _init_worker() -> None:
-    # one taichi program per process, one thread each: deterministic and no oversubscription
+    # one taichi program per process, one thread each: deterministic and no oversubscription. NumPy's
+    # BLAS has loaded by now (this module imports it), so its threads are limited by threadpoolctl.
+    from threadpoolctl import threadpool_limits
+
     os.environ["OMP_NUM_THREADS"] = "1"
+    threadpool_limits(limits=1)
 
 
 def simulate_episodes(material: Material, profile: Profile, seed: int, workers: int = 1,

@@ -17,11 +17,17 @@ from sim import build_scene
 
 
 def tool_motion(push: Push) -> tuple[np.ndarray, np.ndarray, float]:
-    """Start and end (x, y) of the tool's straight track and its speed (m/s), from the recorded frames."""
+    """Start and end (x, y) of the tool's straight track and its speed (m/s), from the recorded frames:
+    the slope of distance over time while it moves (the time it stops is known only to a frame, 3% of
+    a 1 s push at 30 FPS)."""
     centre = np.asarray(push.tool, np.float64).mean(axis=1)[:, :2]
     path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
-    moving = np.flatnonzero(path >= path[-1] - 1e-6)
-    stop = float(push.time[moving[0]]) if len(moving) else float(push.time[-1])
+    time = np.asarray(push.time, np.float64)
+    inside = (path > 1e-6) & (path < path[-1] - 1e-6)  # frames while the tool moves: distance linear in time
+    if inside.sum() >= 2 and np.ptp(time[inside]) > 0:
+        return centre[0], centre[-1], float(np.polyfit(time[inside], path[inside], 1)[0])
+    moving = np.flatnonzero(path >= path[-1] - 1e-6)  # too few frames in motion: distance over time to stop
+    stop = float(time[moving[0]]) if len(moving) else float(time[-1])
     speed = path[-1] / stop if stop > 0 and path[-1] > 0 else 0.0
     return centre[0], centre[-1], speed
 
@@ -49,9 +55,15 @@ def replay(material: Material, push: Push, params: dict[str, float], frames: np.
     return np.asarray(out)
 
 
-def _replay_job(job: tuple[str, Push, dict[str, float], float | None, np.ndarray | None]) -> np.ndarray:
-    material_json, push, params, tool_radius, frames = job
-    return replay(Material.model_validate_json(material_json), push, params, frames, tool_radius)
+def _replay_job(job: tuple[str, bool, Push, dict[str, float], float | None, np.ndarray | None]):
+    material_json, shapes, push, params, tool_radius, frames = job
+    material = Material.model_validate_json(material_json)
+    states = replay(material, push, params, frames, tool_radius)
+    if not shapes:
+        return states
+    from sim import outline
+
+    return states, [outline(material, state, ordered=True) for state in states]
 
 
 class Replays:
@@ -79,9 +91,11 @@ class Replays:
             self.pool.join()
             self.pool = None
 
-    def run(self, jobs: list[tuple[Push, dict[str, float], float | None, np.ndarray | None]]) -> list[np.ndarray]:
-        """Per job the simulated object at its frames, [F, N_sim, 3] m."""
-        payload = [(self.material_json, *job) for job in jobs]
+    def run(self, jobs: list[tuple[Push, dict[str, float], float | None, np.ndarray | None]],
+            shapes: bool = False) -> list:
+        """Per job the simulated object at its frames, [F, N_sim, 3] m; with `shapes`, (that, per frame the
+        object's `sim.outline`), computed in the workers too."""
+        payload = [(self.material_json, shapes, *job) for job in jobs]
         if self.pool is None or len(payload) < 2:
             return [_replay_job(j) for j in payload]
         return self.pool.map(_replay_job, payload, chunksize=max(1, len(payload) // (4 * self.workers)))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from adaptigraph.pointcloud import order_chain, resample_polyline
+from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve
 from registry import Material
 from sim.rope import RopeSimulator
 
@@ -29,6 +29,18 @@ def rope_centreline(length: float, count: int, curvature: float, rng: np.random.
     steps = seg * np.stack([np.cos(heading), np.sin(heading)], axis=1)
     xy = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
     return xy - xy.mean(axis=0)
+
+
+def centreline(points: np.ndarray, count: int, ordered: bool = False) -> np.ndarray:
+    """[count, 3] points equally spaced along the rope through `points` (`ordered`: already in order along
+    it), on a smooth curve that keeps clean samples and smooths out a sensor's noise (`smooth_curve`).
+
+    Replays start from it and are compared along it. 2 mm of noise on a start frame, or corners at
+    the samples of a polyline, had made ropes at rest move by themselves by up to 28 mm in 0.5 s
+    (bending the table's friction could not hold; measured), which damping then "explained".
+    """
+    points = np.asarray(points, np.float64)
+    return smooth_curve(points if ordered else points[order_chain(points)], count)
 
 
 class RopeScene:
@@ -60,19 +72,19 @@ class RopeScene:
     def place(self, points: np.ndarray, params: dict[str, float]) -> None:
         """Rebuild the rope at rest from an observed point set (any count, any order), e.g. a measured frame.
 
-        The points are ordered along the rope and resampled to the simulated particle count; the rope
-        radius is the points' median height (the centreline of a rope lying on the table).
+        The points are ordered along the rope and resampled to the simulated particle count along a
+        smooth curve through them (`centreline`); the rope radius is the points' median height (the centreline of a rope lying on the table).
         """
         points = np.asarray(points, np.float64)
         self.radius = float(np.clip(np.median(points[:, 2]), 1e-3, None))
-        chain = resample_polyline(points[order_chain(points)][:, :2], self.material.particles.simulated)
+        chain = centreline(points, self.material.particles.simulated)[:, :2]
         positions = np.concatenate([chain, np.full((len(chain), 1), self.radius)], axis=1)
         self.sim.reset(positions, self.radius, params)
 
     @staticmethod
     def outline(points: np.ndarray, ordered: bool = False) -> np.ndarray:
-        """[K, 3] the centreline through `points` resampled every `OUTLINE_SPACING`: the rope's shape,
-        whichever points along it were sampled.
+        """[K, 3] the centreline through `points` (`centreline`) resampled every `OUTLINE_SPACING`: the
+        rope's shape, whichever points along it were sampled.
 
         Chamfer between two sets of particles also counts how differently they fall along the same rope:
         40 simulated against 30 recorded particles of one rope state are ~2.7 mm apart (median over
@@ -82,9 +94,9 @@ class RopeScene:
             points: [N, 3] m, any order (`ordered`: already in order along the rope, e.g. simulated).
         """
         points = np.asarray(points, np.float64)
-        chain = points if ordered else points[order_chain(points)]
-        length = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum())
-        return resample_polyline(chain, max(2, int(np.ceil(length / OUTLINE_SPACING)) + 1))
+        curve = centreline(points, 4 * len(points), ordered)
+        length = float(np.linalg.norm(np.diff(curve, axis=0), axis=1).sum())
+        return resample_polyline(curve, max(2, int(np.ceil(length / OUTLINE_SPACING)) + 1))
 
     def positions(self) -> np.ndarray:
         """[N, 3] simulated particle centres, m."""

@@ -128,15 +128,12 @@ class _Replayer:
                 for k, push in enumerate(episode.pushes):
                     jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
                     index.append((s, e, k))
-        from sim import outline
-
-        states = self.replays.run(jobs)
+        results = self.replays.run(jobs, shapes=True)
         out_states = [[] for _ in settings]
         out_errors = [[] for _ in settings]
-        for (s, e, k), sim in zip(index, states):
+        for (s, e, k), (sim, shapes) in zip(index, results):
             out_states[s].append(sim)
-            out_errors[s].append(np.mean([_cd(outline(self.material, a, ordered=True), b)
-                                          for a, b in zip(sim, self.recorded[e][k])]))
+            out_errors[s].append(np.mean([_cd(a, b) for a, b in zip(shapes, self.recorded[e][k])]))
         return out_states, [np.asarray(x) for x in out_errors]
 
     def masks(self) -> tuple[np.ndarray, np.ndarray]:
@@ -182,7 +179,10 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
         material.check_effects({n: material.effects[n].default})
     from sim.replay import Replays
 
-    with Replays(material, config.workers) as replays:
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the outlines' small eigenproblems ran 6x slower with threads spinning beside the replays
+    with threadpool_limits(limits=1, user_api="blas"), Replays(material, config.workers) as replays:
         return _probe(material, episodes, config, names, _Replayer(replays, episodes, material), progress)
 
 

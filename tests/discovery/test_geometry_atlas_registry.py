@@ -6,7 +6,7 @@ import yaml
 
 from adaptigraph.discovery.atlas import atlas
 from adaptigraph.discovery.compare import Residuals
-from adaptigraph.pointcloud import order_chain, resample_polyline
+from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve
 from registry import DEFAULT_PATH, RegistryError, load_registry
 from registry.edit import promote_effect
 
@@ -29,6 +29,34 @@ def test_resample_polyline_spacing_is_equal_and_ends_are_kept():
     gaps = np.linalg.norm(np.diff(out, axis=0), axis=1)
     assert np.allclose(out[[0, -1]], curve()[[0, -1]])
     assert gaps.std() / gaps.mean() < 0.05
+
+
+def test_smooth_curve_keeps_clean_samples_and_smooths_noisy_ones():
+    """A curve through 30 clean samples of a smooth curve (curvature up to ~15 /m) lies on it; through
+    30 samples of a line with 2 mm of noise it lies at less than half the samples' distance from the
+    line and keeps the line's length (the polyline through them is 5-10% longer)."""
+    fine = np.linspace(0, 1, 3000)
+    truth = np.stack([0.27 * fine, 0.02 * np.sin(6 * fine), np.full(3000, 0.005)], axis=1)
+    samples = truth[np.linspace(0, 2999, 30).round().astype(int)]
+    out = smooth_curve(samples, 200)
+    gaps = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    assert gaps.std() / gaps.mean() < 0.02 and np.allclose(out[[0, -1]], samples[[0, -1]], atol=1e-4)
+    assert np.min(np.linalg.norm(out[:, None] - truth[None], axis=2), axis=1).max() < 1e-4
+
+    t = np.linspace(0, 0.29, 30)
+    line = np.stack([t, 0.5 * t, np.full(30, 0.005)], axis=1)
+    along = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
+
+    def off_line(points):  # RMS distance from the line: the shape's error, not a slide along it
+        d = points - line[0]
+        return np.sqrt(((d - np.outer(d @ along, along)) ** 2).sum(axis=1).mean())
+
+    length = lambda p: np.linalg.norm(np.diff(p, axis=0), axis=1).sum()  # noqa: E731
+    for seed in range(3):
+        noisy = line + np.random.default_rng(seed).normal(scale=0.002, size=line.shape)
+        out = smooth_curve(noisy, 100)
+        assert off_line(out) < 0.5 * off_line(noisy)
+        assert abs(length(out) / length(line) - 1) < 0.03 < length(noisy) / length(line) - 1
 
 
 def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():

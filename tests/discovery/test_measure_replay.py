@@ -49,7 +49,7 @@ def test_replay_with_the_true_physics_matches_and_a_wrong_tilt_does_not(tilted):
     physics = truth["episodes"][episode.name]
     push = episode.pushes[1]
     start, end, speed = tool_motion(push)
-    assert speed == pytest.approx(rope.interaction.tool_speed, rel=0.05)
+    assert speed == pytest.approx(rope.interaction.tool_speed, rel=1e-3)
     assert np.allclose(start, push.action[:2], atol=1e-4) and np.allclose(end, push.action[2:], atol=1e-4)
     measured = torch.from_numpy(push.object[-1].astype(np.float64))
 
@@ -61,3 +61,20 @@ def test_replay_with_the_true_physics_matches_and_a_wrong_tilt_does_not(tilted):
     moved = float(chamfer(torch.from_numpy(push.object[0].astype(np.float64)), measured))
     assert right < 0.005 < moved  # the rebuilt rope (30 of 40 particles) replays to within a few mm
     assert wrong > 2 * right
+
+
+def test_the_physics_null_is_pushed_as_fast_as_the_measurements(tilted):
+    """The null simulates the measurements' tool speed (their pushes' median): at the registry's speed the
+    material is unchanged (one cached null serves all), three times faster it is pushed at 0.3 m/s."""
+    import dataclasses
+
+    from flows.discovery import null_material
+
+    rope = get_material("rope")
+    with EpisodeReader(tilted) as reader:
+        episodes = list(reader)
+    assert null_material(rope, episodes) is rope
+    fast = [dataclasses.replace(e, pushes=tuple(dataclasses.replace(p, time=p.time / 3) for p in e.pushes))
+            for e in episodes]
+    assert null_material(rope, fast).interaction.tool_speed == pytest.approx(3 * rope.interaction.tool_speed)
+    assert null_material(rope, fast).properties == rope.properties

@@ -105,6 +105,26 @@ def test_doubling_stiffness_and_mass_together_leaves_the_motion_unchanged():
     assert np.abs(a - b).max() < 1e-6
 
 
+@pytest.mark.parametrize("noise", [0.0, 0.002])
+def test_a_rope_rebuilt_from_a_sparse_noisy_frame_lies_still(noise):
+    """A settled rope rebuilt from 30 of its 40 particles (with and without 2 mm of sensor noise) stays at
+    rest: `place` lays it along a smooth curve. Rebuilt along the polyline through the samples it moved
+    9 mm (clean) and 28 mm (noisy) in 0.5 s at this stiffness, its bending stored in the corners."""
+    from adaptigraph.pointcloud import farthest_point_indices
+    from sim import build_scene
+
+    params = ROPE.physical_parameters({"stiffness": 3e-4}, {})
+    scene = build_scene(ROPE)
+    scene.reset({"length": 0.28, "radius": 0.005, "curvature": 10.0}, params, np.random.default_rng(0))
+    settled = scene.positions()
+    frame = settled[farthest_point_indices(settled, 30)] + np.random.default_rng(1).normal(scale=noise, size=(30, 3))
+    scene.place(frame, params)
+    before = scene.positions()
+    scene.advance(0.5)
+    assert np.linalg.norm(scene.positions() - before, axis=1).max() < (1e-4 if noise == 0 else 3e-3)
+    assert np.abs(np.linalg.norm(np.diff(before, axis=0), axis=1).sum() / 0.28 - 1) < 0.03  # its length kept
+
+
 def test_push_sampler_rejects_an_object_outside_the_workspace():
     far = np.full((10, 3), 5.0)
     with pytest.raises(RuntimeError, match="no valid push"):
