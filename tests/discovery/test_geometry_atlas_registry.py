@@ -59,6 +59,15 @@ def test_smooth_curve_keeps_clean_samples_and_smooths_noisy_ones():
         assert abs(length(out) / length(line) - 1) < 0.03 < length(noisy) / length(line) - 1
 
 
+def test_parabola_vertex_finds_a_parabolas_minimum_and_keeps_an_edge_best():
+    from adaptigraph.discovery.fit import parabola_vertex
+
+    x = np.array([0.0, 1.0, 2.0, 3.0])
+    assert parabola_vertex(x, (x - 1.3) ** 2 + 2) == pytest.approx(1.3)
+    assert parabola_vertex(x, x) == 0.0  # best at an edge: the edge
+    assert parabola_vertex(x, np.array([3.0, 1.0, 1.0, 3.0])) == pytest.approx(1.5)
+
+
 def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():
     """Chamfer between outlines compares shapes: 30 farthest-point samples of a 40-particle rope match its
     outline to a fraction of a millimetre (the particles themselves are mm apart), and a 2 mm shift shows.

@@ -1,0 +1,147 @@
+"""The probe's searches in the simulator: each object's properties φ, and an effect's value with φ refitted.
+
+Normalized φ (0..1 over each property's training range) is searched per object; an effect is one value
+shared by every object. Costs are each object's mean replay error on its fit pushes (`ReplayErrors`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from adaptigraph.discovery.replay_errors import ReplayErrors
+from registry import Material
+from registry.schema import from_unit
+
+PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined to 1/16 of a grid step
+REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
+BRACKET_MOVES = 2  # times a candidate's bracket of three values may move towards a better end
+
+
+def parabola_vertex(values: np.ndarray, costs: np.ndarray) -> float:
+    """The vertex of the parabola through the best grid point and its neighbours (the point at an edge)."""
+    i = int(np.argmin(costs))
+    if i == 0 or i == len(values) - 1:
+        return float(values[i])
+    x, y = values[i - 1:i + 2], costs[i - 1:i + 2]
+    denom = (x[0] - x[1]) * (x[0] - x[2]) * (x[1] - x[2])
+    a = (x[2] * (y[1] - y[0]) + x[1] * (y[0] - y[2]) + x[0] * (y[2] - y[1])) / denom
+    b = (x[2] ** 2 * (y[0] - y[1]) + x[1] ** 2 * (y[2] - y[0]) + x[0] ** 2 * (y[1] - y[2])) / denom
+    return float(np.clip(-b / (2 * a), x[0], x[2])) if a > 0 else float(values[i])
+
+
+class PhysicsFit:
+    """Searches over φ per object and effect values, on one set of episodes.
+
+    Args:
+        grid: normalized φ values of the first, coarse search (equally spaced).
+    """
+
+    def __init__(self, material: Material, errors: ReplayErrors, grid: np.ndarray, say=None):
+        self.material, self.errors, self.grid = material, errors, grid
+        self.step = grid[1] - grid[0]
+        self.props = list(material.properties.items())
+        self.fit_mask, self.held_mask = errors.masks()
+        self.owner = errors.episode_of()
+        self.objects = len(errors.episodes)
+        self.say = say or (lambda _msg: None)
+
+    def params(self, phi_unit: np.ndarray, effects: dict[str, float] | None = None) -> dict[str, float]:
+        """The simulator's parameters of one object: normalized φ in registry units (within bounds) and `effects`."""
+        values = {name: float(np.clip(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"), *q.bounds))
+                  for (name, q), u in zip(self.props, phi_unit)}
+        return self.material.physical_parameters(values, effects)
+
+    def properties(self, phi: np.ndarray) -> list[dict[str, float]]:
+        """Per object its φ in registry units."""
+        return [{name: float(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"))
+                 for (name, q), u in zip(self.props, row)} for row in phi]
+
+    def run(self, settings):
+        return self.errors.run(settings)
+
+    def per_object(self, err: np.ndarray) -> np.ndarray:
+        """[E] each object's mean error on its fit pushes."""
+        return np.array([err[(self.owner == e) & self.fit_mask].mean() for e in range(self.objects)])
+
+    def pattern_search(self, phis, effects, costs, errs, first: float, halvings: int) -> None:
+        """Move each lane's per-object φ by ± first / 2^r (r < `halvings`) wherever its fit cost falls,
+        property by property; every lane and both sides run in one batch of replays. A lane is one effect
+        setting (`effects[lane]`); phis [E, P], costs [E] and errs [pushes] are updated in place."""
+        lo, hi = self.grid[0], self.grid[-1]
+        for d in range(len(self.props)):
+            for r in range(halvings):
+                trials, settings = [], []
+                for lane, phi_l in enumerate(phis):
+                    for side in (-1.0, 1.0):
+                        t = phi_l.copy()
+                        t[:, d] = np.clip(phi_l[:, d] + side * first / 2 ** r, lo, hi)
+                        trials.append((lane, t))
+                        settings.append([self.params(row, effects[lane]) for row in t])
+                _, errors = self.run(settings)
+                for (lane, t), err in zip(trials, errors):
+                    c = self.per_object(err)
+                    for e in np.flatnonzero(c < costs[lane]):
+                        phis[lane][e, d], costs[lane][e] = t[e, d], c[e]
+                        errs[lane][self.owner == e] = err[self.owner == e]
+
+    def fit_properties(self, start: np.ndarray, effects: dict[str, float] | None = None):
+        """[E, P] φ per object, one property after the other (the others held) on the grid, then refined,
+        with `effects`; and per property the grid's replays."""
+        phi, replays = start.copy(), []
+        for d in range(len(self.props)):
+            settings = []
+            for g in self.grid:
+                trial = phi.copy()
+                trial[:, d] = g
+                settings.append([self.params(row, effects) for row in trial])
+            finals_grid, errors_grid = self.run(settings)
+            costs = np.array([self.per_object(err) for err in errors_grid])  # [grid, E]
+            phi[:, d], best = self.grid[np.argmin(costs, axis=0)], costs.min(axis=0)
+            replays.append(finals_grid)
+        errs = np.zeros(len(self.owner))
+        # the landscape is sharp (one grid step moved a replay by 5 mm): halve the step around each
+        # object's best, `PROPERTY_HALVINGS` times (best is each object's cost at its grid value)
+        if len(self.props) > 1:
+            best = self.per_object(self.run([[self.params(row, effects) for row in phi]])[1][0])
+        self.pattern_search([phi], [effects], [best], [errs], self.step / 2, PROPERTY_HALVINGS)
+        return phi, replays
+
+    def local_fits(self, start: np.ndarray, name: str | None, values: list) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """Per value of effect `name` (None: every effect at its default): φ per object from `start` by
+        pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1 times), all values in the
+        same batches: (mean fit cost, [pushes] errors at each object's φ, [E, P] φ)."""
+        effects = [{name: v} if name is not None else None for v in values]
+        _, errors = self.run([[self.params(row, eff) for row in start] for eff in effects])
+        phis, errs = [start.copy() for _ in values], [err.copy() for err in errors]
+        costs = [self.per_object(err) for err in errs]
+        self.pattern_search(phis, effects, costs, errs, self.step, REFIT_HALVINGS)
+        return [(float(err[self.fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
+
+    def profile_search(self, name: str, values: np.ndarray, coarse: np.ndarray, phi: np.ndarray):
+        """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
+        (properties and effects trade off: a hidden tilt is partly fitted as stiffness by the base).
+        Starts from the best three of the coarse grid (at the base's φ), moves the bracket while its end
+        is best, then tries the parabola's vertex. Returns (value, [pushes] errors)."""
+        self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
+        lo, hi = self.material.effects[name].range
+        spacing = values[1] - values[0]
+        tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
+
+        def fit(vs, start: np.ndarray) -> None:
+            new = sorted({float(np.clip(v, lo, hi)) for v in vs} - set(tried))
+            for v, result in zip(new, self.local_fits(start, name, new) if new else []):
+                tried[v] = result
+
+        centre = float(values[int(np.argmin(coarse))])
+        for _ in range(1 + BRACKET_MOVES):
+            fit((centre - spacing, centre, centre + spacing), phi)
+            near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
+            best = min(near, key=lambda v: tried[v][0])
+            if best == centre or best in (lo, hi):
+                break
+            centre = best
+        near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
+        if len(near) == 3:
+            fit([parabola_vertex(np.array(near), np.array([tried[v][0] for v in near]))], tried[centre][2])
+        best = min(tried, key=lambda v: tried[v][0])
+        return best, tried[best][1]

@@ -1,0 +1,71 @@
+"""How far replays with chosen parameters land from the recording: outline Chamfer at check frames, in batches."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from adaptigraph.episodes import Episode
+from adaptigraph.metrics import chamfer
+from registry import Material
+
+FRAMES = 6  # recorded frames per push a replay is compared at (the pushing phase too, not only the end)
+
+
+def shape_distance(pred: np.ndarray, truth: np.ndarray) -> float:
+    """Chamfer between two point sets (m)."""
+    return float(chamfer(torch.from_numpy(np.asarray(pred, np.float64)), torch.from_numpy(np.asarray(truth, np.float64))))
+
+
+def check_frames(push) -> np.ndarray:
+    """The frames a replay is compared at: `FRAMES` evenly spaced through the push, the last included."""
+    t = len(push.time)
+    return np.unique(np.linspace(0, t - 1, FRAMES + 1).round().astype(np.int64)[1:])
+
+
+class ReplayErrors:
+    """Errors of parameter settings on every push: the mean over the check frames of the Chamfer between
+    the simulated and the recorded object's outlines (shapes, whatever points sampled them), in batches.
+
+    The pushes are flattened object by object; the first half of each object's pushes are its fit pushes,
+    the others held out (in-sample when an object has one push).
+    """
+
+    def __init__(self, replays, episodes: list[Episode], material: Material):
+        from sim import outline
+
+        self.replays, self.episodes, self.material = replays, episodes, material
+        self.split = [max(1, len(e.pushes) // 2) for e in episodes]
+        self.frames = [[check_frames(p) for p in e.pushes] for e in episodes]
+        self.recorded = [[[outline(material, p.object[f]) for f in frames] for p, frames in zip(e.pushes, per_push)]
+                         for e, per_push in zip(episodes, self.frames)]
+
+    def run(self, settings: list[list[dict[str, float]]]) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
+        """settings[s][e]: the parameters of object e in setting s -> per setting: per push the simulated
+        states at the check frames, and [pushes] errors (m)."""
+        jobs, index = [], []
+        for s, per_episode in enumerate(settings):
+            for e, (episode, params) in enumerate(zip(self.episodes, per_episode)):
+                for k, push in enumerate(episode.pushes):
+                    jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
+                    index.append((s, e, k))
+        results = self.replays.run(jobs, shapes=True)
+        out_states = [[] for _ in settings]
+        out_errors = [[] for _ in settings]
+        for (s, e, k), (sim, shapes) in zip(index, results):
+            out_states[s].append(sim)
+            out_errors[s].append(np.mean([shape_distance(a, b) for a, b in zip(shapes, self.recorded[e][k])]))
+        return out_states, [np.asarray(x) for x in out_errors]
+
+    def masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Boolean masks over the flattened pushes: fit and held-out (in-sample when an object has one push)."""
+        fit, held = [], []
+        for episode, n_fit in zip(self.episodes, self.split):
+            for k in range(len(episode.pushes)):
+                fit.append(k < n_fit)
+                held.append(k >= n_fit or len(episode.pushes) == 1)
+        return np.array(fit), np.array(held)
+
+    def episode_of(self) -> np.ndarray:
+        """[pushes] the object each flattened push belongs to."""
+        return np.concatenate([np.full(len(e.pushes), i) for i, e in enumerate(self.episodes)])
