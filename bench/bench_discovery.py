@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import tempfile
 import time
@@ -59,6 +60,7 @@ def main() -> None:
     parser.add_argument("--tool-speed", type=float, help="m/s of the measured pushes (and the null's)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
+    parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs) as JSON here")
     args = parser.parse_args()
     material = get_material(args.material)
     if args.tool_speed:
@@ -120,8 +122,11 @@ def main() -> None:
             sub = [r for r in rows if r["amplitude"] == amp and r["truth"] == name]
             if not sub:
                 continue
+            props = set(material.properties)
+            said = [r for r in sub if r["answer"] == "none" and any(name in p and set(p) & props for p in r["confusions"])]
             print(f"    {name:15s} top-1 {np.mean([r['answer'] == name for r in sub]):.0%}, named values "
-                  f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})")
+                  f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})"
+                  + (f"; answered none and reported inseparable from a property in {len(said)} of {len(sub)}" if said else ""))
     for name, prop in absorbed.items():  # the right answer: none, with the pair reported
         sub = [r for r in rows if r["truth"] == name]
         if not sub:
@@ -133,6 +138,8 @@ def main() -> None:
     unlisted = [r for r in rows if r["amplitude"] == "unlisted"]
     print(f"\nfalse alarms on controls: {np.mean([r['answer'] != 'none' for r in controls]):.0%} of {len(controls)}")
     print(f"unlisted effect answered none: {np.mean([r['answer'] == 'none' for r in unlisted]):.0%} of {len(unlisted)}")
+    if args.out:
+        Path(args.out).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1, default=float))
     pairs = Counter(p for r in rows for p in r["confusions"])
     print("pairs these data cannot tell apart (|cos| > 0.9, cases): "
           + ", ".join(f"{a}~{b} ({n})" for (a, b), n in pairs.most_common()))
