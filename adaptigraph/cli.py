@@ -350,8 +350,9 @@ def cmd_measure(args: argparse.Namespace) -> dict:
         effects.update(parse_effect(item, material))
     if args.episodes < 1 or args.pushes < 1:
         raise UsageError("--episodes and --pushes must be at least 1")
+    speeds = None if args.tool_speed is None else [_number(v, "--tool-speed") for v in args.tool_speed.split(",")]
     path, truth = write_measurements(material, effects, args.episodes, args.pushes, args.seed, args.out,
-                                     workers=args.workers or os.cpu_count() or 1, tool_speed=args.tool_speed,
+                                     workers=args.workers or os.cpu_count() or 1, tool_speed=speeds,
                                      progress=not args.no_progress)
     if not args.json:
         print(f"measurements: {path} ({args.episodes} episodes x {args.pushes} pushes, hidden: "
@@ -478,7 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--pushes", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--tool-speed", type=float, help="m/s of the pushes (default: the registry's)")
+    p.add_argument("--tool-speed", metavar="V[,V...]",
+                   help="m/s of the pushes (default: the registry's); several, comma-separated: each episode's "
+                        "pushes cycle through them (e.g. 0.1,0.3: slow and fast pushes tell drag from friction)")
     p.add_argument("--workers", type=int)
     p.add_argument("--out", required=True)
     p.add_argument("--no-progress", action="store_true")

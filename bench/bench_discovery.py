@@ -1,6 +1,6 @@
 """Benchmark: the discovery protocol (../shared/notes/discovery.md) on a material's declared effects.
 
-    python bench/bench_discovery.py [--material rope] [--seeds 5] [--episodes 2] [--pushes 3] [--tool-speed V]
+    python bench/bench_discovery.py [--material rope] [--seeds 5] [--episodes 2] [--pushes 3] [--tool-speed V[,V...]]
 
 For every declared effect at two amplitudes (near the end of its range, and a small step from its
 default), for every seed, hidden-effect measurements are simulated and diagnosed against one simulated
@@ -57,15 +57,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=2, help="objects per measurement file")
     parser.add_argument("--pushes", type=int, default=3)
     parser.add_argument("--null-objects", type=int, default=6)
-    parser.add_argument("--tool-speed", type=float, help="m/s of the measured pushes (and the null's)")
+    parser.add_argument("--tool-speed", help="m/s of the measured pushes (and the null's); comma-separated: "
+                                             "each object's pushes cycle through them (e.g. 0.1,0.3)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
     parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs) as JSON here")
     args = parser.parse_args()
     material = get_material(args.material)
-    if args.tool_speed:
+    speeds = [float(v) for v in args.tool_speed.split(",")] if args.tool_speed else None
+    if speeds:
         material = material.model_copy(update={"interaction": material.interaction.model_copy(
-            update={"tool_speed": args.tool_speed})})
+            update={"tool_speed": speeds[0] if len(speeds) == 1 else tuple(speeds)})})
     config = ProbeConfig(workers=args.workers)
     started = time.perf_counter()
     null_episodes = list(simulate_episodes(material, Profile(episodes=args.null_objects, pushes=args.pushes),
@@ -87,7 +89,7 @@ def main() -> None:
             effects = {truth: value} if value is not None else {}
             path = Path(tmp) / f"case{k}.h5"
             write_measurements(material, effects, args.episodes, args.pushes, 5000 + 37 * k + seed, path,
-                               workers=args.workers, tool_speed=args.tool_speed, progress=False)
+                               workers=args.workers, tool_speed=speeds, progress=False)
             with EpisodeReader(path) as reader:
                 episodes = list(reader)
             if amp == "unlisted":

@@ -52,15 +52,21 @@ def probe_settings() -> dict:
 
 
 def null_material(material, episodes):
-    """The material as the physics null simulates it: pushed at the measurements' tool speed (median over
-    their pushes, to 1 mm/s), so the null's pushes are as fast as the measured ones. Speed decides what
-    the data can tell apart (a rope's slide after the stick stops shows friction only when fast)."""
+    """The material as the physics null simulates it: pushed as fast as the measurements, push by push
+    (for each push index the median speed over the objects, to 1 mm/s), so that a protocol of slow and
+    fast pushes is mirrored. Speed decides what the data can tell apart (a rope's slide after the stick
+    stops shows friction only when fast; drag grows with speed and Coulomb friction does not)."""
     import numpy as np
 
     from sim.replay import tool_motion
 
-    speeds = [tool_motion(p)[2] for e in episodes for p in e.pushes]
-    speed = round(float(np.median([v for v in speeds if v > 0] or [material.interaction.tool_speed])), 3)
+    default = material.interaction.push_speed(0)
+    per_index = [[tool_motion(e.pushes[k])[2] for e in episodes if k < len(e.pushes)]
+                 for k in range(max(len(e.pushes) for e in episodes))]
+    speeds = tuple(round(float(np.median([v for v in s if v > 0] or [default])), 3) for s in per_index)
+    if len(set(speeds)) == 1:
+        speeds = speeds[:1]
+    speed = speeds[0] if len(speeds) == 1 else speeds
     if speed == material.interaction.tool_speed:
         return material
     return material.model_copy(update={"interaction": material.interaction.model_copy(update={"tool_speed": speed})})

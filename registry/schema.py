@@ -118,7 +118,9 @@ class Interaction(_Frozen):
     sampler: Name = Field(description="push sampler registered in sim/ by this name")
     push_length: tuple[float, float] = Field(description="m, tool travel of one push")
     start_clearance: float = Field(ge=0, description="m, tool axis to nearest object particle at push start")
-    tool_speed: float = Field(gt=0, description="m/s")
+    tool_speed: float | tuple[float, ...] = Field(
+        description="m/s; a list: the pushes of an episode cycle through these speeds (a measurement protocol "
+                    "with slow and fast pushes)")
     settle_time: float = Field(ge=0, description="s recorded after the tool stops")
     frame_rate: float = Field(gt=0, description="Hz of recorded frames")
     workspace: tuple[float, float, float, float] = Field(description="x_min, x_max, y_min, y_max in m")
@@ -131,7 +133,19 @@ class Interaction(_Frozen):
         x0, x1, y0, y1 = self.workspace
         if not (x0 < x1 and y0 < y1):
             raise ValueError(f"workspace {list(self.workspace)} must have x_min < x_max and y_min < y_max")
+        speeds = self.speeds()
+        if not speeds or not all(v > 0 for v in speeds):
+            raise ValueError(f"tool_speed {self.tool_speed}: must be > 0 m/s (one value, or a non-empty list)")
         return self
+
+    def speeds(self) -> tuple[float, ...]:
+        """The tool speeds the pushes cycle through, m/s."""
+        return self.tool_speed if isinstance(self.tool_speed, tuple) else (self.tool_speed,)
+
+    def push_speed(self, index: int) -> float:
+        """m/s of an episode's push `index` (0-based)."""
+        speeds = self.speeds()
+        return speeds[index % len(speeds)]
 
 
 class Steps(_Frozen):

@@ -18,18 +18,20 @@ def episode_seed(seed: int, index: int) -> int:
     return int((int(state[0]) << 31) ^ int(state[1]))  # < 2**63, fits the file's int64 attribute
 
 
-def record_push(scene, action: np.ndarray, material: Material, keep: np.ndarray) -> Push:
-    """Run one push and the settling after it, recording frames at the registry's frame rate.
+def record_push(scene, action: np.ndarray, material: Material, keep: np.ndarray, speed: float | None = None) -> Push:
+    """Run one push at `speed` (m/s; default the registry's first) and the settling after it, recording
+    frames at the registry's frame rate.
 
     Returns:
         Push with object [T, len(keep), 3] and tool [T, M, 3] in m, time [T] in s.
     """
     interaction = material.interaction
     start, end = action[:2], action[2:]
-    duration = np.linalg.norm(end - start) / interaction.tool_speed + interaction.settle_time
+    speed = speed or interaction.push_speed(0)
+    duration = np.linalg.norm(end - start) / speed + interaction.settle_time
     frames = int(np.ceil(duration * interaction.frame_rate - 1e-9)) + 1
     frame_dt = 1.0 / interaction.frame_rate
-    scene.start_push(start, end)
+    scene.start_push(start, end, speed)
     objects, tools = [scene.positions()[keep]], [scene.tool_particles(0.0)]
     for k in range(1, frames):
         scene.advance(frame_dt)
@@ -58,9 +60,9 @@ def simulate_episode(material: Material, pushes: int, seed: int, name: str,
     keep = np.sort(farthest_point_indices(scene.positions(), material.particles.recorded))
     sample = push_sampler(material.interaction.sampler)
     recorded = []
-    for _ in range(pushes):
+    for k in range(pushes):
         action = sample(scene.positions(), material, rng)
-        recorded.append(record_push(scene, action, material, keep))
+        recorded.append(record_push(scene, action, material, keep, material.interaction.push_speed(k)))
     in_force = {k: v for k, v in params.items() if k not in properties}
     return Episode(name=name, tool=material.tool.kind, tool_radius=material.tool.radius,
                    pushes=tuple(recorded), properties=properties, effects=in_force, seed=seed,

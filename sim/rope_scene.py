@@ -104,8 +104,8 @@ class RopeScene:
 
     def start_push(self, start: np.ndarray, end: np.ndarray, speed: float | None = None,
                    radius: float | None = None) -> None:
-        """The stick goes down at `start` and moves to `end` (registry speed and radius unless given)."""
-        self.sim.set_tool(start, end, speed or self.material.interaction.tool_speed, radius or self.material.tool.radius)
+        """The stick goes down at `start` and moves to `end` (the registry's first speed and its radius unless given)."""
+        self.sim.set_tool(start, end, speed or self.material.interaction.push_speed(0), radius or self.material.tool.radius)
 
     def advance(self, duration: float) -> None:
         self.sim.advance(duration)

@@ -9,7 +9,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 from adaptigraph.episodes import EpisodeWriter
 from registry import Material, Profile, RegistryError
@@ -36,13 +39,14 @@ def truth_path(measurements: str | Path) -> Path:
 
 
 def write_measurements(material: Material, effects: dict[str, float], episodes: int, pushes: int, seed: int,
-                       out: str | Path, workers: int = 1, tool_speed: float | None = None,
+                       out: str | Path, workers: int = 1, tool_speed: float | Sequence[float] | None = None,
                        progress: bool = True) -> tuple[Path, Path]:
     """Simulate `episodes` objects with `effects` in force and write measurements + truth atomically.
 
     Args:
         tool_speed: m/s of the pushes, when not the registry's (faster pushes bring out inertia and
-            the slide after the tool stops).
+            the slide after the tool stops); several: each object's pushes cycle through them (slow and
+            fast pushes tell speed-dependent losses from Coulomb friction).
     Returns:
         (measurement file, truth file).
     """
@@ -53,9 +57,10 @@ def write_measurements(material: Material, effects: dict[str, float], episodes: 
     from sim.dataset import simulate_episodes
 
     if tool_speed is not None:
-        if not tool_speed > 0:
-            raise RegistryError(f"--tool-speed {tool_speed}: must be > 0 m/s")
-        interaction = material.interaction.model_copy(update={"tool_speed": float(tool_speed)})
+        speeds = tuple(float(v) for v in np.atleast_1d(tool_speed))
+        if not speeds or not all(v > 0 for v in speeds):
+            raise RegistryError(f"--tool-speed {','.join(f'{v:g}' for v in speeds)}: every speed must be > 0 m/s")
+        interaction = material.interaction.model_copy(update={"tool_speed": speeds[0] if len(speeds) == 1 else speeds})
         material = material.model_copy(update={"interaction": interaction})
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

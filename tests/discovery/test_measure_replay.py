@@ -78,3 +78,28 @@ def test_the_physics_null_is_pushed_as_fast_as_the_measurements(tilted):
             for e in episodes]
     assert null_material(rope, fast).interaction.tool_speed == pytest.approx(3 * rope.interaction.tool_speed)
     assert null_material(rope, fast).properties == rope.properties
+
+
+def test_pushes_at_two_speeds_are_measured_so_and_the_null_mirrors_them(tmp_path, capfd):
+    """`--tool-speed 0.1,0.3`: each object's pushes alternate slow and fast (read back from the tool's track),
+    the truth says so, and the physics null is pushed at the same speed push by push."""
+    from flows.discovery import null_material
+
+    rope = get_material("rope")
+    out = tmp_path / "two.h5"
+    assert main(["measure", "--material", "rope", "--effect", "none", "--episodes", "1", "--pushes", "3",
+                 "--tool-speed", "0.1,0.3", "--seed", "5", "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    with EpisodeReader(out) as reader:
+        episodes = list(reader)
+    speeds = [tool_motion(p)[2] for p in episodes[0].pushes]
+    assert speeds == pytest.approx([0.1, 0.3, 0.1], rel=1e-3)
+    assert json.loads((tmp_path / "two.h5.truth.json").read_text())["tool_speed"] == [0.1, 0.3]
+    mirrored = null_material(rope, episodes).interaction
+    assert [mirrored.push_speed(k) for k in range(4)] == pytest.approx([0.1, 0.3, 0.1, 0.1])  # the 4th: as the 1st
+    capfd.readouterr()
+    for bad in ("0.1,-0.3", "0.1,fast"):
+        assert main(["measure", "--material", "rope", "--effect", "none", "--tool-speed", bad,
+                     "--out", str(tmp_path / "bad.h5")]) == 2
+        err = capfd.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--tool-speed" in err[0], err
+    assert not (tmp_path / "bad.h5").exists()
