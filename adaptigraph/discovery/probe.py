@@ -48,6 +48,7 @@ class Candidate:
     null_gain: float = float("nan")  # the same statistic on data without a hidden effect
     null_threshold: float = float("nan")  # the null's `null_quantile` percentile
     curve: list[tuple[float, float]] = field(default_factory=list)  # (value, mean fit error) over the grid
+    refitted: bool = False  # φ refitted along the value (the profile search): the gain is beyond what φ absorbs
     samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
 
     @property
@@ -65,7 +66,7 @@ class Candidate:
         return {"effect": self.effect, "score": self.score, "gain": self.gain, "interval": list(self.interval),
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
-                "curve": [list(c) for c in self.curve]}
+                "curve": [list(c) for c in self.curve], "refitted": self.refitted}
 
 
 @dataclass
@@ -167,7 +168,8 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
-                                 curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot))
+                                 curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
+                                 refitted=name in profiled))
         # signature: change of the outcome per unit of the effect's range around its default
         i = int(np.searchsorted(values, effect.default))
         a, b = (i - 1, i) if i > 0 else (0, 1)
@@ -194,10 +196,13 @@ def calibrate(result: Probe, null: Probe, quantile: float = 0.99) -> Probe:
 
 
 def absorbed(result: Probe, properties) -> set[str]:
-    """Candidates these data cannot tell from a fitted property (|cos| of signatures above the limit):
-    the property's fit already takes up whatever they would explain, so a gain of theirs is noise."""
+    """Candidates these data cannot tell from a fitted property (|cos| of signatures above the limit) and
+    scored at the base's φ: the property's fit would take up whatever they explain, so a gain of theirs
+    is noise. A candidate scored with φ refitted along its value (the profile search) keeps its gain:
+    that is what the property could not absorb (the signatures are local, at the default)."""
+    refitted = {c.effect for c in result.candidates if c.refitted}
     return {b if a in properties else a for a, b, _ in result.confused_pairs()
-            if (a in properties) != (b in properties)}
+            if (a in properties) != (b in properties)} - refitted
 
 
 def answer(result: Probe, properties=(), declared_absorbed=()) -> str:

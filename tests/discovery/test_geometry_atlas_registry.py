@@ -136,3 +136,22 @@ def test_an_effect_a_property_absorbs_exactly_is_not_promoted(tmp_path):
     with pytest.raises(RegistryError, match=r"'mass' of 'rope' is absorbed exactly by the property 'stiffness'"):
         promote_effect(DEFAULT_PATH, tmp_path / "registry.yaml", "rope", "mass")
     assert not (tmp_path / "registry.yaml").exists()
+
+
+def test_a_candidate_confused_with_a_property_is_named_only_when_scored_with_the_property_refitted():
+    """Signatures are local: a knob moving the outcome like stiffness may still explain what no stiffness
+    can, which the profile search (stiffness refitted along the value) shows; a gain at the base's φ could
+    be the property's to take and is not trusted."""
+    from adaptigraph.discovery.probe import Candidate, Probe, answer
+
+    along = np.array([1.0, 0.0, 0.0])
+    sigs = {"stiffness": along, "table_friction": along, "damping": np.array([0.0, 1.0, 0.0])}
+
+    def verdict(refitted):
+        friction = Candidate("table_friction", 1.3, 0.5, 0.8, (0.7, 0.9), null_gain=0.02, null_threshold=0.1,
+                             refitted=refitted)
+        damping = Candidate("damping", 1.0, 1.0, 0.01, (-0.01, 0.02), null_gain=0.0, null_threshold=0.05)
+        return answer(Probe("rope", {}, 0.01, [friction, damping], sigs, (2, 2)), ["stiffness"])
+
+    assert verdict(refitted=True) == "table_friction"
+    assert verdict(refitted=False) == "none"
