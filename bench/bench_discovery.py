@@ -103,7 +103,8 @@ def main() -> None:
             ranked = [c.effect for c in result.probe.candidates]
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
-                         "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions]})
+                         "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions],
+                         "ranking": result.ranking()})
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
                   f"{result.answer}; ranking {', '.join(ranked)}; fitted {fitted:.3g} "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)

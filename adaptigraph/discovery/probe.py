@@ -224,7 +224,8 @@ class Diagnosis:
     def ranking(self) -> list[dict]:
         return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
                  "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
-                 "clears_null": c.clears_null, "default": c.default} for c in self.probe.candidates]
+                 "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted}
+                for c in self.probe.candidates]
 
 
 def diagnose(material: Material, episodes: list[Episode], null: Probe, config: ProbeConfig = ProbeConfig(),

@@ -188,12 +188,14 @@ def diagnosis_report(path, title: str, answer: str, probe, confusions: list[dict
     body = [f"<p class=answer>{html.escape(verdict)}</p>",
             "<h2>Ranking (gain beyond the null)</h2>",
             _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "fitted value", "default",
-                    "clears null"],
+                    "clears null", "φ refitted"],
                    [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold, c.value,
-                     c.default, c.clears_null] for c in probe.candidates],
+                     c.default, c.clears_null, c.refitted] for c in probe.candidates],
                    [c.effect == answer for c in probe.candidates]),
             (f"<p class=note>Gain: share of the base replay error (mean Chamfer {_mm(probe.base_error):.2f} mm on "
-             f"{probe.pushes[1]} held-out pushes; {probe.pushes[0]} pushes fitted) removed by fitting the effect.</p>"),
+             f"{probe.pushes[1]} held-out pushes; {probe.pushes[0]} pushes fitted) removed by fitting the effect; "
+             f"φ refitted: each object's properties refitted at every value tried (the profile search of the "
+             f"most promising candidates), else held at the base's fit.</p>"),
             _png(diagnosis_plots(probe))]
     if confusions:
         body.append("<h2>What these data cannot tell apart</h2>")
