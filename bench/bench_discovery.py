@@ -2,7 +2,7 @@
 
     python bench/bench_discovery.py [--material rope] [--seeds 5] [--episodes 2] [--pushes 4] [--tool-speed V[,V...]]
 
-The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.3 m/s,
+The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.5 m/s,
 so that each rope's fit and held-out pushes hold one slow and one fast push (the registry's
 `separated_by`: at one slow speed friction trades off with bending; drag grows with speed, Coulomb
 friction does not).
@@ -62,8 +62,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=2, help="objects per measurement file")
     parser.add_argument("--pushes", type=int, default=4)
     parser.add_argument("--null-objects", type=int, default=6)
-    parser.add_argument("--tool-speed", default="0.1,0.3", help="m/s of the measured pushes (and the null's); comma-separated: "
-                                             "each object's pushes cycle through them (e.g. 0.1,0.3)")
+    parser.add_argument("--tool-speed", default="0.1,0.5", help="m/s of the measured pushes (and the null's); comma-separated: "
+                                             "each object's pushes cycle through them")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
     parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs) as JSON here")

@@ -1,0 +1,62 @@
+"""The physics probe on data with a hidden effect, for the rope's declared effects at a large amplitude.
+
+The measurement protocol of bench/bench_discovery.py, smaller: 2 ropes x 4 pushes alternately at 0.1
+and 0.5 m/s (fast pushes show friction in the slide after the stick stops, and drag grows with speed
+while Coulomb friction does not), diagnosed against a null of 2 ropes without a hidden effect pushed
+the same way. The hidden table tilt is named by tests/discovery/test_discovery_flows.py (slow pushes,
+through the command line); the full protocol (both amplitudes, 5 seeds, controls) is the benchmark's.
+"""
+
+import pytest
+
+from adaptigraph.discovery.measurements import write_measurements
+from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe
+from adaptigraph.episodes import EpisodeReader
+from registry import Profile, get_material
+from sim.dataset import simulate_episodes
+
+SPEEDS = (0.1, 0.5)
+CONFIG = ProbeConfig(workers=2)
+
+
+def two_speed_rope():
+    rope = get_material("rope")
+    return rope.model_copy(update={"interaction": rope.interaction.model_copy(update={"tool_speed": SPEEDS})})
+
+
+@pytest.fixture(scope="module")
+def null():
+    rope = two_speed_rope()
+    return probe(rope, list(simulate_episodes(rope, Profile(episodes=2, pushes=4), 1_000_003, 2)), CONFIG)
+
+
+def diagnosed(null, tmp_path, effect, value, seed):
+    rope = get_material("rope")
+    path, _ = write_measurements(rope, {effect: value}, 2, 4, seed, tmp_path / "m.h5", workers=2,
+                                 tool_speed=SPEEDS, progress=False)
+    with EpisodeReader(path) as reader:
+        return diagnose(two_speed_rope(), list(reader), null, CONFIG)
+
+
+def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(null, tmp_path):
+    result = diagnosed(null, tmp_path, "table_friction", 1.4, seed=7)
+    best = result.probe.candidates[0]
+    assert result.answer == "table_friction" and best.effect == "table_friction", result.ranking()
+    assert best.clears_null and best.interval[0] > best.null_threshold
+    assert abs(best.value - 1.4) <= 0.25 * 1.4, best.value
+
+
+def test_a_hidden_damping_ranks_first_and_is_named_far_above_its_default(null, tmp_path):
+    """At 18 /s the fitted value is found low (6-14 /s in the benchmark's 5 seeds: a rope that damped
+    moves little either way), so the test asks for the side and the distance from the default (1 /s)."""
+    result = diagnosed(null, tmp_path, "damping", 18.1, seed=7)
+    best = result.probe.candidates[0]
+    assert result.answer == "damping" and best.effect == "damping", result.ranking()
+    assert best.value >= 5.0, best.value
+
+
+def test_a_hidden_mass_is_answered_none_with_the_stiffness_pair_reported(null, tmp_path):
+    """Only EI/m moves a rope: the fitted stiffness absorbs a hidden mass (declared in the registry)."""
+    result = diagnosed(null, tmp_path, "mass", 0.092, seed=7)
+    assert result.answer == "none", result.ranking()
+    assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in result.confusions)
