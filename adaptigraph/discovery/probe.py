@@ -155,7 +155,10 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     # the candidates whose coarse grid lowers the fit cost most get the profile search (φ refitted along the
     # value), the others their coarse best: the search costs ~3 coarse grids a candidate
     drop = {n: c[3][int(np.flatnonzero(c[0] == material.effects[n].default)[0])] - c[3].min() for n, c in coarse.items()}
-    profiled = set(sorted(drop, key=lambda n: -drop[n])[:PROFILED])
+    # ... among the effects that can be the answer: one declared absorbed by a property never is, and took
+    # the slot of the true effect, left at its default with a gain of 0 (3 of the protocol's 4 misses)
+    answerable = [n for n in drop if not material.effects[n].absorbed_by]
+    profiled = set(sorted(answerable, key=lambda n: -drop[n])[:PROFILED])
     for name in names:
         effect = material.effects[name]
         values, finals, errors_, fit_cost = coarse[name]
