@@ -14,7 +14,8 @@ from registry.schema import from_unit
 
 PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined to 1/16 of a grid step
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
-BRACKET_MOVES = 2  # times a candidate's bracket of three values may move towards a better end
+BRACKET_MOVES = 3  # times a candidate's bracket of three values may move towards a better end (a damping
+# of 18 was fitted from a coarse best of 6.7: three steps of the grid)
 
 
 def parabola_vertex(values: np.ndarray, costs: np.ndarray) -> float:
@@ -124,7 +125,9 @@ class PhysicsFit:
         is best, then tries the parabola's vertex. Returns (value, [pushes] errors)."""
         self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
         lo, hi = self.material.effects[name].range
-        spacing = values[1] - values[0]
+        # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
+        # steps of 3.3 made the step 1, and a bracket moving 2 steps stopped short of a large damping)
+        spacing = float(np.diff(values).max())
         tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
 
         def fit(vs, start: np.ndarray) -> None:
@@ -133,12 +136,12 @@ class PhysicsFit:
                 tried[v] = result
 
         centre = float(values[int(np.argmin(coarse))])
-        for _ in range(1 + BRACKET_MOVES):
+        for moves in range(1 + BRACKET_MOVES):
             fit((centre - spacing, centre, centre + spacing), phi)
             near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
             best = min(near, key=lambda v: tried[v][0])
-            if best == centre or best in (lo, hi):
-                break
+            if best == centre or best in (lo, hi) or moves == BRACKET_MOVES:
+                break  # (the last centre keeps its whole bracket, for the parabola)
             centre = best
         near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
         if len(near) == 3:

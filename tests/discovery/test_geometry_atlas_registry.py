@@ -68,6 +68,24 @@ def test_parabola_vertex_finds_a_parabolas_minimum_and_keeps_an_edge_best():
     assert parabola_vertex(x, np.array([3.0, 1.0, 1.0, 3.0])) == pytest.approx(1.5)
 
 
+def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_splits_one():
+    """Damping's default (1) lies inside its first grid interval (0, 3.3): the bracket must still move in
+    steps of 3.3 and reach a large value from a low coarse best (it stopped at 8.7 for a true 18.1)."""
+    from adaptigraph.discovery.fit import PhysicsFit
+    from registry import get_material
+
+    material = get_material("rope")
+    effect = material.effects["damping"]
+    values = np.unique(np.concatenate([np.linspace(*effect.range, 7), [effect.default]]))
+    search = PhysicsFit.__new__(PhysicsFit)  # the search alone: refits replaced by a known cost
+    search.material, search.props, search.say = material, [], lambda _msg: None
+    search.local_fits = lambda start, name, vs: [((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
+    coarse = np.where(values == values[3], 0.0, 1.0)  # the coarse grid (at the base's φ) best at 6.7
+    best, errors = search.profile_search("damping", values, coarse, np.zeros((2, 1)))
+    assert best == pytest.approx(14.2)  # three moves of the bracket, then the parabola's vertex
+    assert errors[0] == best
+
+
 def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():
     """Chamfer between outlines compares shapes: 30 farthest-point samples of a 40-particle rope match its
     outline to a fraction of a millimetre (the particles themselves are mm apart), and a 2 mm shift shows.
