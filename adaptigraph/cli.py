@@ -351,6 +351,8 @@ def cmd_measure(args: argparse.Namespace) -> dict:
     if args.episodes < 1 or args.pushes < 1:
         raise UsageError("--episodes and --pushes must be at least 1")
     speeds = None if args.tool_speed is None else [_number(v, "--tool-speed") for v in args.tool_speed.split(",")]
+    if speeds is not None and not all(v > 0 for v in speeds):
+        raise UsageError(f"--tool-speed {args.tool_speed}: every speed must be > 0 m/s")
     path, truth = write_measurements(material, effects, args.episodes, args.pushes, args.seed, args.out,
                                      workers=args.workers or os.cpu_count() or 1, tool_speed=speeds,
                                      progress=not args.no_progress)

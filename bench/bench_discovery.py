@@ -71,8 +71,7 @@ def main() -> None:
     material = get_material(args.material)
     speeds = [float(v) for v in args.tool_speed.split(",")] if args.tool_speed else None
     if speeds:
-        material = material.model_copy(update={"interaction": material.interaction.model_copy(
-            update={"tool_speed": speeds[0] if len(speeds) == 1 else tuple(speeds)})})
+        material = material.pushed_at(speeds)
     config = ProbeConfig(workers=args.workers)
     started = time.perf_counter()
     null_episodes = list(simulate_episodes(material, Profile(episodes=args.null_objects, pushes=args.pushes),

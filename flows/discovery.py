@@ -65,11 +65,8 @@ def null_material(material, episodes):
                  for k in range(max(len(e.pushes) for e in episodes))]
     speeds = tuple(round(float(np.median([v for v in s if v > 0] or [default])), 3) for s in per_index)
     if len(set(speeds)) == 1:
-        speeds = speeds[:1]
-    speed = speeds[0] if len(speeds) == 1 else speeds
-    if speed == material.interaction.tool_speed:
-        return material
-    return material.model_copy(update={"interaction": material.interaction.model_copy(update={"tool_speed": speed})})
+        speeds = speeds[:1]  # one speed for every push: the registry's form, and `material` itself when equal
+    return material.pushed_at(speeds)
 
 
 @flow(name="compare")

@@ -6,6 +6,7 @@ Data only; behaviour that varies by material (simulator, push sampler) is regist
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -213,6 +214,17 @@ class Material(_Frozen):
         merged.update(effects or {})
         merged.update(properties)
         return merged
+
+    def pushed_at(self, speeds: float | Sequence[float]) -> Material:
+        """A copy whose pushes cycle through `speeds` (m/s; one value: every push at it), e.g. a
+        measurement protocol of slow and fast pushes."""
+        values = (float(speeds),) if isinstance(speeds, (int, float)) else tuple(float(v) for v in speeds)
+        if not values or not all(v > 0 for v in values):
+            raise RegistryError(f"tool_speed {','.join(f'{v:g}' for v in values) or '(none)'}: every speed must be > 0 m/s")
+        speed = values[0] if len(values) == 1 else values
+        if speed == self.interaction.tool_speed:
+            return self
+        return self.model_copy(update={"interaction": self.interaction.model_copy(update={"tool_speed": speed})})
 
     def with_ranges(self, ranges: dict[str, tuple[float, float]]) -> Material:
         """A copy with property/geometry sampling ranges replaced; validated against the declared bounds."""

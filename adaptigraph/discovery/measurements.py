@@ -12,7 +12,6 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 
 from adaptigraph.episodes import EpisodeWriter
 from registry import Material, Profile, RegistryError
@@ -57,11 +56,7 @@ def write_measurements(material: Material, effects: dict[str, float], episodes: 
     from sim.dataset import simulate_episodes
 
     if tool_speed is not None:
-        speeds = tuple(float(v) for v in np.atleast_1d(tool_speed))
-        if not speeds or not all(v > 0 for v in speeds):
-            raise RegistryError(f"--tool-speed {','.join(f'{v:g}' for v in speeds)}: every speed must be > 0 m/s")
-        interaction = material.interaction.model_copy(update={"tool_speed": speeds[0] if len(speeds) == 1 else speeds})
-        material = material.model_copy(update={"interaction": interaction})
+        material = material.pushed_at(tool_speed)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     truth = {"material": material.name, "hidden": sorted(effects) or "none", "effects": effects,

@@ -20,8 +20,7 @@ CONFIG = ProbeConfig(workers=2)
 
 
 def two_speed_rope():
-    rope = get_material("rope")
-    return rope.model_copy(update={"interaction": rope.interaction.model_copy(update={"tool_speed": SPEEDS})})
+    return get_material("rope").pushed_at(SPEEDS)
 
 
 @pytest.fixture(scope="module")

@@ -97,3 +97,15 @@ def test_digest_changes_with_any_declared_value():
     narrowed, _ = resolve("rope", "tiny", ranges={"stiffness": (1e-4, 1e-3)})
     assert material_digest(rope) == material_digest(get_material("rope"))
     assert material_digest(narrowed) != material_digest(rope)
+
+
+def test_pushed_at_cycles_the_pushes_through_the_speeds_and_rejects_a_non_positive_one():
+    rope = get_material("rope")
+    assert rope.pushed_at(rope.interaction.tool_speed) is rope
+    assert rope.pushed_at([0.3]).interaction.tool_speed == 0.3
+    two = rope.pushed_at(np.array([0.1, 0.5])).interaction
+    assert two.tool_speed == (0.1, 0.5) and [two.push_speed(k) for k in range(3)] == [0.1, 0.5, 0.1]
+    assert material_digest(rope.pushed_at([0.1, 0.5])) != material_digest(rope)
+    for bad in ([0.1, -0.5], [], 0.0):
+        with pytest.raises(RegistryError, match="tool_speed .*must be > 0 m/s"):
+            rope.pushed_at(bad)
