@@ -342,7 +342,7 @@ def _check_measured(args: argparse.Namespace):
 
 def cmd_measure(args: argparse.Namespace) -> dict:
     from adaptigraph.discovery.measurements import parse_effect, write_measurements
-    from registry import get_material
+    from registry import RegistryError, get_material
 
     material = get_material(args.material)
     effects = {}
@@ -351,10 +351,13 @@ def cmd_measure(args: argparse.Namespace) -> dict:
     if args.episodes < 1 or args.pushes < 1:
         raise UsageError("--episodes and --pushes must be at least 1")
     speeds = None if args.tool_speed is None else [_number(v, "--tool-speed") for v in args.tool_speed.split(",")]
-    if speeds is not None and not all(v > 0 for v in speeds):
-        raise UsageError(f"--tool-speed {args.tool_speed}: every speed must be > 0 m/s")
+    if speeds is not None:
+        try:
+            material = material.pushed_at(speeds)
+        except RegistryError as exc:  # the rule is the registry's; the flag is named here
+            raise UsageError(f"--tool-speed: {exc}") from None
     path, truth = write_measurements(material, effects, args.episodes, args.pushes, args.seed, args.out,
-                                     workers=args.workers or os.cpu_count() or 1, tool_speed=speeds,
+                                     workers=args.workers or os.cpu_count() or 1,
                                      progress=not args.no_progress)
     if not args.json:
         print(f"measurements: {path} ({args.episodes} episodes x {args.pushes} pushes, hidden: "

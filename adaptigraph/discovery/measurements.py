@@ -12,7 +12,6 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-
 from adaptigraph.episodes import EpisodeWriter
 from registry import Material, Profile, RegistryError
 
