@@ -16,6 +16,8 @@ PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
 BRACKET_MOVES = 3  # times a candidate's bracket of three values may move towards a better end (a damping
 # of 18 was fitted from a coarse best of 6.7: three steps of the grid)
+VALUE_HALVINGS = 2  # then the value is refined by steps of 1/2 and 1/4 of the grid's either side: the cost
+# can be sharper than a parabola (a tilt of 0.315 costs 2.5 mm, 0.35 at the range's end 4.9 mm, 0.3 4.4 mm)
 
 
 def parabola_vertex(values: np.ndarray, costs: np.ndarray) -> float:
@@ -122,7 +124,10 @@ class PhysicsFit:
         """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
         (properties and effects trade off: a hidden tilt is partly fitted as stiffness by the base).
         Starts from the best three of the coarse grid (at the base's φ), moves the bracket while its end
-        is best, then tries the parabola's vertex. Returns (value, [pushes] errors)."""
+        is best, then tries the parabola's vertex and steps of half and a quarter of the grid's either side
+        of the best. Each refit starts from the φ of the best value tried near it, so that φ follows the
+        trade-off: for a hidden tilt of 0.315 the base put a rope of stiffness 0.70 (normalized) at the
+        grid's end, 1.2, and refits from there alone stopped at 0.93. Returns (value, [pushes] errors)."""
         self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
         lo, hi = self.material.effects[name].range
         # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
@@ -137,7 +142,7 @@ class PhysicsFit:
 
         centre = float(values[int(np.argmin(coarse))])
         for moves in range(1 + BRACKET_MOVES):
-            fit((centre - spacing, centre, centre + spacing), phi)
+            fit((centre - spacing, centre, centre + spacing), tried[centre][2] if centre in tried else phi)
             near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
             best = min(near, key=lambda v: tried[v][0])
             if best == centre or best in (lo, hi) or moves == BRACKET_MOVES:
@@ -146,5 +151,8 @@ class PhysicsFit:
         near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
         if len(near) == 3:
             fit([parabola_vertex(np.array(near), np.array([tried[v][0] for v in near]))], tried[centre][2])
+        for r in range(VALUE_HALVINGS):
+            best = min(tried, key=lambda v: tried[v][0])
+            fit((best - spacing / 2 ** (r + 1), best + spacing / 2 ** (r + 1)), tried[best][2])  # from its φ
         best = min(tried, key=lambda v: tried[v][0])
         return best, tried[best][1]

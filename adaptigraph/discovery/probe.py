@@ -23,7 +23,8 @@ from adaptigraph.episodes import Episode
 from registry import Material
 
 MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
-PROFILED = 2  # candidates given the profile search, those whose coarse grid lowers the fit cost most
+PROFILED = 3  # candidates given the profile search, those whose coarse grid lowers the fit cost most: every
+# one rope can be answered with (a hidden tilt of 0.105 lowered no coarse cost at the base's φ and was missed)
 
 
 @dataclass(frozen=True)

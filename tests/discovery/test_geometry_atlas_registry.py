@@ -86,6 +86,32 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
     assert errors[0] == best
 
 
+def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
+    """φ follows the trade-off along the value: every refit after the first bracket starts from the φ found
+    at the best value tried so far, not from the base's (a tilt's refits from the base's φ stalled); and a
+    cost sharper than a parabola is refined by halving steps."""
+    from adaptigraph.discovery.fit import PhysicsFit
+    from registry import get_material
+
+    material = get_material("rope")
+    values = np.linspace(-0.35, 0.35, 7)
+    search = PhysicsFit.__new__(PhysicsFit)
+    search.material, search.props, search.say = material, [], lambda _msg: None
+    starts = []
+
+    def local_fits(start, name, vs):  # φ found at a value: the value itself
+        starts.append((tuple(vs), float(start[0, 0])))
+        return [(abs(v - 0.3208), np.full(3, v), np.full_like(start, v)) for v in vs]  # sharper than a parabola
+
+    search.local_fits = local_fits
+    best, _ = search.profile_search("table_tilt", values, np.where(values == values[4], 0.0, 1.0), np.full((2, 1), -9.0))
+    assert best == pytest.approx(0.3208, abs=0.002)  # the grid's 0.35 and halvings 0.292, then 0.321
+    assert starts[0][1] == -9.0  # the first bracket from the base's φ
+    assert all(start != -9.0 for _, start in starts[1:])
+    for vs, start in starts[1:]:  # each from the best value's φ tried before
+        assert all(abs(v - start) <= (values[1] - values[0]) + 1e-9 for v in vs)
+
+
 def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():
     """Chamfer between outlines compares shapes: 30 farthest-point samples of a 40-particle rope match its
     outline to a fraction of a millimetre (the particles themselves are mm apart), and a 2 mm shift shows.
