@@ -16,7 +16,7 @@ PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
 BRACKET_MOVES = 3  # times a candidate's bracket of three values may move towards a better end (a damping
 # of 18 was fitted from a coarse best of 6.7: three steps of the grid)
-VALUE_HALVINGS = 2  # then the value is refined by steps of 1/2 and 1/4 of the grid's either side: the cost
+VALUE_HALVINGS = 2  # then the value is refined by steps of 1/2 and 1/4 of the grid's (one side each): the cost
 # can be sharper than a parabola (a tilt of 0.315 costs 2.5 mm, 0.35 at the range's end 4.9 mm, 0.3 4.4 mm)
 
 
@@ -109,25 +109,38 @@ class PhysicsFit:
         self.pattern_search([phi], [effects], [best], [errs], self.step / 2, PROPERTY_HALVINGS)
         return phi, replays
 
-    def local_fits(self, start: np.ndarray, name: str | None, values: list) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    def local_fits(self, start: np.ndarray, name: str | None, values: list,
+                   known: list | None = None) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """Per value of effect `name` (None: every effect at its default): φ per object from `start` by
         pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1 times), all values in the
-        same batches: (mean fit cost, [pushes] errors at each object's φ, [E, P] φ)."""
+        same batches: (mean fit cost, [pushes] errors at each object's φ, [E, P] φ).
+
+        Args:
+            known: per value its [pushes] errors at `start` when already replayed (None where not).
+        """
         effects = [{name: v} if name is not None else None for v in values]
-        _, errors = self.run([[self.params(row, eff) for row in start] for eff in effects])
-        phis, errs = [start.copy() for _ in values], [err.copy() for err in errors]
+        known = list(known) if known is not None else [None] * len(values)
+        todo = [i for i, k in enumerate(known) if k is None]
+        if todo:
+            _, errors = self.run([[self.params(row, effects[i]) for row in start] for i in todo])
+            for i, err in zip(todo, errors):
+                known[i] = err
+        phis, errs = [start.copy() for _ in values], [err.copy() for err in known]
         costs = [self.per_object(err) for err in errs]
         self.pattern_search(phis, effects, costs, errs, self.step, REFIT_HALVINGS)
         return [(float(err[self.fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
 
-    def profile_search(self, name: str, values: np.ndarray, coarse: np.ndarray, phi: np.ndarray):
+    def profile_search(self, name: str, values: np.ndarray, coarse: np.ndarray, phi: np.ndarray,
+                       coarse_errors: list[np.ndarray] | None = None):
         """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
         (properties and effects trade off: a hidden tilt is partly fitted as stiffness by the base).
         Starts from the best three of the coarse grid (at the base's φ), moves the bracket while its end
-        is best, then tries the parabola's vertex and steps of half and a quarter of the grid's either side
-        of the best. Each refit starts from the φ of the best value tried near it, so that φ follows the
+        is best, then tries the parabola's vertex and steps of half and a quarter of the grid's from the best
+        towards its better neighbour. Each refit starts from the φ of the best value tried near it, so that φ follows the
         trade-off: for a hidden tilt of 0.315 the base put a rope of stiffness 0.70 (normalized) at the
-        grid's end, 1.2, and refits from there alone stopped at 0.93. Returns (value, [pushes] errors)."""
+        grid's end, 1.2, and refits from there alone stopped at 0.93. `coarse_errors`:
+        the coarse grid's [pushes] errors at `phi`, replayed already (the first bracket's starts). Returns
+        (value, [pushes] errors)."""
         self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
         lo, hi = self.material.effects[name].range
         # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
@@ -135,14 +148,21 @@ class PhysicsFit:
         spacing = float(np.diff(values).max())
         tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
 
-        def fit(vs, start: np.ndarray) -> None:
+        def fit(vs, start: np.ndarray, known=None) -> None:
             new = sorted({float(np.clip(v, lo, hi)) for v in vs} - set(tried))
-            for v, result in zip(new, self.local_fits(start, name, new) if new else []):
+            if not new:
+                return
+            pre = [next((e for g, e in known if abs(g - v) <= 1e-9 * spacing), None) for v in new] if known else None
+            for v, result in zip(new, self.local_fits(start, name, new, pre)):
                 tried[v] = result
 
         centre = float(values[int(np.argmin(coarse))])
         for moves in range(1 + BRACKET_MOVES):
-            fit((centre - spacing, centre, centre + spacing), tried[centre][2] if centre in tried else phi)
+            if centre in tried:
+                fit((centre - spacing, centre, centre + spacing), tried[centre][2])
+            else:  # the first bracket, from the base's φ: the coarse grid replayed it there
+                fit((centre - spacing, centre, centre + spacing), phi,
+                    list(zip(map(float, values), coarse_errors)) if coarse_errors is not None else None)
             near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
             best = min(near, key=lambda v: tried[v][0])
             if best == centre or best in (lo, hi) or moves == BRACKET_MOVES:
@@ -153,6 +173,9 @@ class PhysicsFit:
             fit([parabola_vertex(np.array(near), np.array([tried[v][0] for v in near]))], tried[centre][2])
         for r in range(VALUE_HALVINGS):
             best = min(tried, key=lambda v: tried[v][0])
-            fit((best - spacing / 2 ** (r + 1), best + spacing / 2 ** (r + 1)), tried[best][2])  # from its φ
+            below, above = [v for v in tried if v < best], [v for v in tried if v > best]
+            # towards the better of its nearest neighbours tried: a parabola's or a V's minimum lies there
+            down = not above or bool(below and tried[max(below)][0] < tried[min(above)][0])
+            fit([best + (-1.0 if down else 1.0) * spacing / 2 ** (r + 1)], tried[best][2])  # from its φ
         best = min(tried, key=lambda v: tried[v][0])
         return best, tried[best][1]

@@ -164,7 +164,7 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         effect = material.effects[name]
         values, finals, errors_, fit_cost = coarse[name]
         if name in profiled:
-            best, at_best = fit.profile_search(name, values, fit_cost, phi)
+            best, at_best = fit.profile_search(name, values, fit_cost, phi, errors_)
         else:
             best, at_best = float(values[int(np.argmin(fit_cost))]), errors_[int(np.argmin(fit_cost))]
         gains = base[held] - at_best[held]

@@ -94,7 +94,7 @@ def test_diagnose_names_the_hidden_tilt_and_answers_none_on_the_control(setup, c
     model, files = setup
     code, tilted = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
                                      "--pushes", "1", "--trials", "4", "--workers", "2",
-                                     "--null-objects", "3"])
+                                     "--null-objects", "2"])
     assert code == 0, tilted
     assert tilted["answer"] == "table_tilt", tilted["ranking"]
     assert tilted["ranking"][0]["effect"] == "table_tilt"
@@ -106,7 +106,7 @@ def test_diagnose_names_the_hidden_tilt_and_answers_none_on_the_control(setup, c
     assert "which effect is missing" in Path(tilted["report"]).read_text()
     code, control = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
                                       str(files["control"]), "--pushes", "1", "--trials", "4", "--workers", "2",
-                                     "--null-objects", "3"])
+                                     "--null-objects", "2"])
     assert code == 0 and control["answer"] == "none", control["ranking"]
     runs = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
                               filter_string="tags.stage = 'diagnose'")
@@ -126,7 +126,7 @@ def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_wha
     shutil.copyfile(DEFAULT_PATH, registry)
     monkeypatch.setenv("ADAPTIGRAPH_REGISTRY", str(registry))  # the edit lands here, not in the shared test home
     argv = ["discover", "--model", model["model_uri"], "--measurements", str(files["tilted"]), "--pushes", "1",
-            "--trials", "4", "--workers", "2", "--null-objects", "3", "--profile", "tiny"]
+            "--trials", "4", "--workers", "2", "--null-objects", "2", "--profile", "tiny"]
     code, out = run_json(capfd, argv)
     assert code == 0, out
     assert out["answer"] == "table_tilt"

@@ -79,7 +79,7 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
     values = np.unique(np.concatenate([np.linspace(*effect.range, 7), [effect.default]]))
     search = PhysicsFit.__new__(PhysicsFit)  # the search alone: refits replaced by a known cost
     search.material, search.props, search.say = material, [], lambda _msg: None
-    search.local_fits = lambda start, name, vs: [((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
+    search.local_fits = lambda start, name, vs, *_, **__: [((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
     coarse = np.where(values == values[3], 0.0, 1.0)  # the coarse grid (at the base's φ) best at 6.7
     best, errors = search.profile_search("damping", values, coarse, np.zeros((2, 1)))
     assert best == pytest.approx(14.2)  # three moves of the bracket, then the parabola's vertex
@@ -89,7 +89,8 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
 def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
     """φ follows the trade-off along the value: every refit after the first bracket starts from the φ found
     at the best value tried so far, not from the base's (a tilt's refits from the base's φ stalled); and a
-    cost sharper than a parabola is refined by halving steps."""
+    cost sharper than a parabola is refined by halving steps, each towards the best value's better neighbour.
+    The first bracket's starts are the coarse grid's replays, not replayed again."""
     from adaptigraph.discovery.fit import PhysicsFit
     from registry import get_material
 
@@ -97,16 +98,23 @@ def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
     values = np.linspace(-0.35, 0.35, 7)
     search = PhysicsFit.__new__(PhysicsFit)
     search.material, search.props, search.say = material, [], lambda _msg: None
-    starts = []
+    starts, calls = [], []
 
-    def local_fits(start, name, vs):  # φ found at a value: the value itself
+    def local_fits(start, name, vs, known=None):  # φ found at a value: the value itself
         starts.append((tuple(vs), float(start[0, 0])))
+        calls.append(known)
         return [(abs(v - 0.3208), np.full(3, v), np.full_like(start, v)) for v in vs]  # sharper than a parabola
 
     search.local_fits = local_fits
-    best, _ = search.profile_search("table_tilt", values, np.where(values == values[4], 0.0, 1.0), np.full((2, 1), -9.0))
+    coarse_errors = [np.full(3, 100.0 + g) for g in values]  # what the coarse grid replayed at the base's φ
+    best, _ = search.profile_search("table_tilt", values, np.where(values == values[4], 0.0, 1.0), np.full((2, 1), -9.0),
+                                    coarse_errors)
     assert best == pytest.approx(0.3208, abs=0.002)  # the grid's 0.35 and halvings 0.292, then 0.321
     assert starts[0][1] == -9.0  # the first bracket from the base's φ
+    assert [float(k[0]) for k in calls[0]] == pytest.approx([100.0 + v for v in starts[0][0]])  # not replayed again
+    assert all(known is None for known in calls[1:])
+    # each halving one value, towards the better neighbour: 0.35 - 0.058 (0.233 is worse than 0.35), then up
+    assert [vs for vs, _ in starts[-2:]] == [(pytest.approx(0.35 - 0.35 / 6),), (pytest.approx(0.35 - 0.35 / 12),)]
     assert all(start != -9.0 for _, start in starts[1:])
     for vs, start in starts[1:]:  # each from the best value's φ tried before
         assert all(abs(v - start) <= (values[1] - values[0]) + 1e-9 for v in vs)
