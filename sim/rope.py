@@ -202,7 +202,7 @@ class RopeSimulator:
     @ti.func
     def _self_collision(self, n):
         # the squared distance first: most pairs are far apart, and a square root for each of the n²/2
-        # pairs was a fifth of a substep (6.8 -> 5.3 us at 40 particles, measured)
+        # pairs was a fifth of a substep (6.8 -> 5.5 us at 40 particles, measured)
         contact = 2.0 * self.r[None]
         for i in range(n):
             for j in range(i + 2, n):

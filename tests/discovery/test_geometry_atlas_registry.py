@@ -79,7 +79,7 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
     values = np.unique(np.concatenate([np.linspace(*effect.range, 7), [effect.default]]))
     search = PhysicsFit.__new__(PhysicsFit)  # the search alone: refits replaced by a known cost
     search.material, search.props, search.say = material, [], lambda _msg: None
-    search.local_fits = lambda start, name, vs, *_, **__: [((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
+    search.local_fits = lambda start, name, vs, known=None: [((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
     coarse = np.where(values == values[3], 0.0, 1.0)  # the coarse grid (at the base's φ) best at 6.7
     best, errors = search.profile_search("damping", values, coarse, np.zeros((2, 1)))
     assert best == pytest.approx(14.2)  # three moves of the bracket, then the parabola's vertex

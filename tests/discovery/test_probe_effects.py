@@ -46,7 +46,7 @@ def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(nul
 
 
 def test_a_hidden_damping_ranks_first_and_is_named_far_above_its_default(null, tmp_path):
-    """At 18 /s the fitted value can be found low (12.5-17.6 /s in the benchmark's 5 seeds: a rope that
+    """At 18 /s the fitted value can be found low (12.5-17.9 /s in the benchmark's 5 seeds: a rope that
     damped moves little either way), so the test asks for the side and the distance from the default (1 /s)."""
     result = diagnosed(null, tmp_path, "damping", 18.1, seed=7)
     best = result.probe.candidates[0]
