@@ -14,8 +14,12 @@ from registry.schema import from_unit
 
 PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined to 1/16 of a grid step
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
-BRACKET_MOVES = 3  # times a candidate's bracket of three values may move towards a better end (a damping
-# of 18 was fitted from a coarse best of 6.7: three steps of the grid)
+REFIT_POLISH = 1  # then a step of 1/8 one side, towards the better nearest neighbour tried: a rope's replay
+# cost is a notch in its stiffness (0.15 mm at the truth, 1.5 mm 0.015 (normalized) off, 2 mm 0.02 off), and
+# on the quarter step's lattice damping 14.3 cost more than 11 for a true 18.1
+BRACKET_MOVES = 6  # times a candidate's bracket of three values may move towards a better end, one new
+# value a move (a damping of 18.1 was fitted from the coarse best at its default 1: five steps of the grid;
+# three moves stopped at 12.5)
 VALUE_HALVINGS = 2  # then the value is refined by steps of 1/2 and 1/4 of the grid's (one side each): the cost
 # can be sharper than a parabola (a tilt of 0.315 costs 2.5 mm, 0.35 at the range's end 4.9 mm, 0.3 4.4 mm)
 
@@ -30,6 +34,18 @@ def parabola_vertex(values: np.ndarray, costs: np.ndarray) -> float:
     a = (x[2] * (y[1] - y[0]) + x[1] * (y[0] - y[2]) + x[0] * (y[2] - y[1])) / denom
     b = (x[2] ** 2 * (y[0] - y[1]) + x[1] ** 2 * (y[2] - y[0]) + x[0] ** 2 * (y[1] - y[2])) / denom
     return float(np.clip(-b / (2 * a), x[0], x[2])) if a > 0 else float(values[i])
+
+
+def towards_better(points: dict[float, float], step: float) -> float:
+    """One object's next trial of one property (`points`: value -> cost, tried): from its best by `step`
+    towards the better of its nearest tried neighbours (the best where none), at most half-way to it."""
+    xs = sorted(points)
+    i = min(range(len(xs)), key=lambda j: points[xs[j]])
+    near = [x for x in (xs[i - 1] if i > 0 else None, xs[i + 1] if i < len(xs) - 1 else None) if x is not None]
+    if not near:
+        return xs[i]
+    to = min(near, key=lambda x: points[x])
+    return xs[i] + float(np.sign(to - xs[i])) * min(step, 0.5 * abs(to - xs[i]))
 
 
 class PhysicsFit:
@@ -66,23 +82,29 @@ class PhysicsFit:
         """[E] each object's mean error on its fit pushes."""
         return np.array([err[(self.owner == e) & self.fit_mask].mean() for e in range(self.objects)])
 
-    def pattern_search(self, phis, effects, costs, errs, first: float, halvings: int) -> None:
+    def pattern_search(self, phis, effects, costs, errs, first: float, halvings: int, polish: int = 0) -> None:
         """Move each lane's per-object φ by ± first / 2^r (r < `halvings`) wherever its fit cost falls,
-        property by property; every lane and both sides run in one batch of replays. A lane is one effect
-        setting (`effects[lane]`); phis [E, P], costs [E] and errs [pushes] are updated in place."""
+        then by first / 2^r (r < `halvings` + `polish`) one side (`towards_better`), property by property;
+        every lane and side runs in one batch of replays. A lane is one effect setting (`effects[lane]`);
+        phis [E, P], costs [E] and errs [pushes] are updated in place."""
         lo, hi = self.grid[0], self.grid[-1]
         for d in range(len(self.props)):
-            for r in range(halvings):
+            points = [[{float(phi_l[e, d]): float(cost[e])} for e in range(self.objects)]
+                      for phi_l, cost in zip(phis, costs)]  # per lane and object φ_d tried -> cost
+            for r in range(halvings + polish):
                 trials, settings = [], []
                 for lane, phi_l in enumerate(phis):
-                    for side in (-1.0, 1.0):
+                    for side in ((-1.0, 1.0) if r < halvings else (0.0,)):
                         t = phi_l.copy()
-                        t[:, d] = np.clip(phi_l[:, d] + side * first / 2 ** r, lo, hi)
+                        t[:, d] = np.clip(phi_l[:, d] + side * first / 2 ** r if side else
+                                          [towards_better(points[lane][e], first / 2 ** r) for e in range(self.objects)], lo, hi)
                         trials.append((lane, t))
                         settings.append([self.params(row, effects[lane]) for row in t])
                 _, errors = self.run(settings)
                 for (lane, t), err in zip(trials, errors):
                     c = self.per_object(err)
+                    for e in range(self.objects):
+                        points[lane][e].setdefault(float(t[e, d]), float(c[e]))
                     for e in np.flatnonzero(c < costs[lane]):
                         phis[lane][e, d], costs[lane][e] = t[e, d], c[e]
                         errs[lane][self.owner == e] = err[self.owner == e]
@@ -127,7 +149,7 @@ class PhysicsFit:
                 known[i] = err
         phis, errs = [start.copy() for _ in values], [err.copy() for err in known]
         costs = [self.per_object(err) for err in errs]
-        self.pattern_search(phis, effects, costs, errs, self.step, REFIT_HALVINGS)
+        self.pattern_search(phis, effects, costs, errs, self.step, REFIT_HALVINGS, REFIT_POLISH)
         return [(float(err[self.fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
 
     def profile_search(self, name: str, values: np.ndarray, coarse: np.ndarray, phi: np.ndarray,
@@ -149,7 +171,8 @@ class PhysicsFit:
         tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
 
         def fit(vs, start: np.ndarray, known=None) -> None:
-            new = sorted({float(np.clip(v, lo, hi)) for v in vs} - set(tried))
+            new = sorted(v for v in {float(np.clip(v, lo, hi)) for v in vs}  # (17.7 - 3.3 is not 14.3 in floats)
+                         if all(abs(v - t) > 1e-9 * spacing for t in tried))
             if not new:
                 return
             pre = [next((e for g, e in known if abs(g - v) <= 1e-9 * spacing), None) for v in new] if known else None

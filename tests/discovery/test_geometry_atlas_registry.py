@@ -86,6 +86,59 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
     assert errors[0] == best
 
 
+def test_the_profile_search_walks_from_the_default_to_a_large_damping_without_refitting_a_value_twice():
+    """The coarse grid at the base's φ is best at the default (φ was fitted there): a true damping of 18.1
+    is five grid steps away, and each move refits one new value only (17.7 - 3.3 is 14.3 again)."""
+    from adaptigraph.discovery.fit import PhysicsFit
+    from registry import get_material
+
+    material = get_material("rope")
+    effect = material.effects["damping"]
+    values = np.unique(np.concatenate([np.linspace(*effect.range, 7), [effect.default]]))
+    search = PhysicsFit.__new__(PhysicsFit)
+    search.material, search.props, search.say = material, [], lambda _msg: None
+    tried = []
+
+    def local_fits(start, name, vs, known=None):
+        tried.extend(vs)
+        return [((v - 18.1) ** 2, np.full(3, v), start) for v in vs]
+
+    search.local_fits = local_fits
+    best, _ = search.profile_search("damping", values, np.where(values == effect.default, 0.0, 1.0), np.zeros((2, 1)))
+    assert best == pytest.approx(18.1)
+    assert min(np.diff(np.sort(tried))) > 1e-6
+
+
+def test_the_refit_polish_steps_towards_the_better_neighbour_into_a_notch():
+    """After steps of 1, 1/2 and 1/4 of a grid step either side, one step of 1/8 on the side of the better
+    nearest neighbour: a φ the quarter step's lattice left 0.015 off a notch at 0.622 comes within 0.005,
+    at one more replay a lane."""
+    from adaptigraph.discovery.fit import PhysicsFit, towards_better
+
+    assert towards_better({0.0: 3.0, 1.0: 1.0, 2.0: 2.0}, 0.25) == 1.25
+    assert towards_better({0.0: 3.0, 1.0: 1.0, 1.2: 2.0}, 0.5) == pytest.approx(1.1)  # at most half-way
+    assert towards_better({1.0: 1.0, 2.0: 2.0}, 0.5) == 1.5 and towards_better({1.0: 1.0}, 0.5) == 1.0
+    search = PhysicsFit.__new__(PhysicsFit)
+    search.grid = np.linspace(-0.2, 1.2, 10)
+    search.props, search.objects = [("stiffness", None)], 1
+    search.owner, search.fit_mask = np.zeros(2, dtype=int), np.ones(2, dtype=bool)
+    search.params = lambda row, effects=None: float(row[0])
+    runs = []
+
+    def run(settings):
+        runs.append(len(settings))
+        return None, [np.full(2, abs(s[0] - 0.622)) for s in settings]
+
+    search.run = run
+    for polish, off in ((0, 0.016), (1, 0.005)):
+        phis, costs, errs = [np.array([[0.5681]])], [np.array([0.622 - 0.5681])], [np.full(2, 0.622 - 0.5681)]
+        runs.clear()
+        search.pattern_search(phis, [None], costs, errs, search.grid[1] - search.grid[0], 3, polish)
+        assert abs(phis[0][0, 0] - 0.622) < off and runs == [2, 2, 2] + [1] * polish
+        assert polish or abs(phis[0][0, 0] - 0.622) > 0.014  # the lattice alone stays off
+        assert costs[0][0] == pytest.approx(abs(phis[0][0, 0] - 0.622)) and errs[0][0] == costs[0][0]
+
+
 def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
     """φ follows the trade-off along the value: every refit after the first bracket starts from the φ found
     at the best value tried so far, not from the base's (a tilt's refits from the base's φ stalled); and a
