@@ -75,8 +75,18 @@ class PhysicsFit:
         return [{name: float(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"))
                  for (name, q), u in zip(self.props, row)} for row in phi]
 
-    def run(self, settings):
-        return self.errors.run(settings)
+    def run(self, settings, every: bool = False):
+        """Replays of `settings` on the fit pushes (the searches' costs), or `every` push."""
+        return self.errors.run(settings, None if every else self.fit_mask)
+
+    def complete(self, phi: np.ndarray, effects: dict[str, float] | None, err: np.ndarray) -> np.ndarray:
+        """[pushes] errors `err` (of the fit pushes, at each object's φ in `phi` with `effects`) with the
+        pushes not replayed yet (held out) replayed at the same φ: the same errors a replay of every push gives."""
+        missing = np.isnan(err)
+        if not missing.any():
+            return err
+        _, (held,) = self.errors.run([[self.params(row, effects) for row in phi]], missing)
+        return np.where(missing, held, err)
 
     def per_object(self, err: np.ndarray) -> np.ndarray:
         """[E] each object's mean error on its fit pushes."""
@@ -201,4 +211,4 @@ class PhysicsFit:
             down = not above or bool(below and tried[max(below)][0] < tried[min(above)][0])
             fit([best + (-1.0 if down else 1.0) * spacing / 2 ** (r + 1)], tried[best][2])  # from its φ
         best = min(tried, key=lambda v: tried[v][0])
-        return best, tried[best][1]
+        return best, self.complete(tried[best][2], {name: best}, tried[best][1])

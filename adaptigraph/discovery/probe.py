@@ -140,7 +140,7 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     # the base refined by the same search the candidates' refits use, so that a candidate's gain is its
     # effect's and not a better φ search's
     (_, _, phi), = fit.local_fits(phi, None, [None])
-    _, (base,) = fit.run([[fit.params(p) for p in phi]])
+    _, (base,) = fit.run([[fit.params(p) for p in phi]], every=True)
 
     results = []
     rng = np.random.default_rng(config.seed)
@@ -166,7 +166,8 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         if name in profiled:
             best, at_best = fit.profile_search(name, values, fit_cost, phi, errors_)
         else:
-            best, at_best = float(values[int(np.argmin(fit_cost))]), errors_[int(np.argmin(fit_cost))]
+            best = float(values[int(np.argmin(fit_cost))])
+            at_best = fit.complete(phi, {name: best}, errors_[int(np.argmin(fit_cost))])
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))

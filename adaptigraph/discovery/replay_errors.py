@@ -40,22 +40,28 @@ class ReplayErrors:
         self.recorded = [[[outline(material, p.object[f]) for f in frames] for p, frames in zip(e.pushes, per_push)]
                          for e, per_push in zip(episodes, self.frames)]
 
-    def run(self, settings: list[list[dict[str, float]]]) -> tuple[list[list[np.ndarray]], list[np.ndarray]]:
+    def run(self, settings: list[list[dict[str, float]]], pushes: np.ndarray | None = None
+            ) -> tuple[list[list[np.ndarray | None]], list[np.ndarray]]:
         """settings[s][e]: the parameters of object e in setting s -> per setting: per push the simulated
-        states at the check frames, and [pushes] errors (m)."""
-        jobs, index = [], []
+        states at the check frames, and [pushes] errors (m). `pushes`: a mask over the flattened pushes
+        to replay (default all); the others' states are None and errors NaN."""
+        jobs, index, flat = [], [], 0
+        n = sum(len(e.pushes) for e in self.episodes)
         for s, per_episode in enumerate(settings):
+            flat = 0
             for e, (episode, params) in enumerate(zip(self.episodes, per_episode)):
                 for k, push in enumerate(episode.pushes):
-                    jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
-                    index.append((s, e, k))
+                    if pushes is None or pushes[flat]:
+                        jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
+                        index.append((s, e, k, flat))
+                    flat += 1
         results = self.replays.run(jobs, shapes=True)
-        out_states = [[] for _ in settings]
-        out_errors = [[] for _ in settings]
-        for (s, e, k), (sim, shapes) in zip(index, results):
-            out_states[s].append(sim)
-            out_errors[s].append(np.mean([shape_distance(a, b) for a, b in zip(shapes, self.recorded[e][k])]))
-        return out_states, [np.asarray(x) for x in out_errors]
+        out_states = [[None] * n for _ in settings]
+        out_errors = [np.full(n, np.nan) for _ in settings]
+        for (s, e, k, i), (sim, shapes) in zip(index, results):
+            out_states[s][i] = sim
+            out_errors[s][i] = np.mean([shape_distance(a, b) for a, b in zip(shapes, self.recorded[e][k])])
+        return out_states, out_errors
 
     def masks(self) -> tuple[np.ndarray, np.ndarray]:
         """Boolean masks over the flattened pushes: fit and held-out (in-sample when an object has one push)."""

@@ -59,3 +59,37 @@ def test_a_hidden_mass_is_answered_none_with_the_stiffness_pair_reported(null, t
     result = diagnosed(null, tmp_path, "mass", 0.092, seed=7)
     assert result.answer == "none", result.ranking()
     assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in result.confusions)
+
+
+def test_the_searches_replay_the_fit_pushes_only_and_score_held_out_pushes_as_replaying_every_push_would():
+    """Held-out pushes are replayed only at the value and φ each candidate ends with, and the base's: the
+    same probe as replaying every push at every trial (replays are deterministic), at fewer replays."""
+    from adaptigraph.discovery.probe import _probe
+    from adaptigraph.discovery.replay_errors import ReplayErrors
+    from sim.replay import Replays
+
+    rope = two_speed_rope()
+    episodes = list(simulate_episodes(rope, Profile(episodes=1, pushes=2), 1_000_033, 1))
+    config = ProbeConfig(property_grid=4, effect_grid=3, workers=1)
+
+    class EveryPush(ReplayErrors):  # the searches as they were: every push at every trial
+        def run(self, settings, pushes=None):
+            return super().run(settings)
+
+    results, jobs = [], []
+    for kind in (ReplayErrors, EveryPush):
+        with Replays(rope, 1) as replays:
+            count, run = [0], replays.run
+
+            def counted(batch, shapes=False, run=run, count=count):
+                count[0] += len(batch)
+                return run(batch, shapes)
+
+            replays.run = counted
+            results.append(_probe(rope, episodes, config, ["damping"], kind(replays, episodes, rope), None))
+            jobs.append(count[0])
+    fit_only, every = results
+    assert fit_only.base_error == every.base_error and fit_only.properties == every.properties
+    fields = [[(c.effect, c.value, c.gain, c.interval, c.curve) for c in r.candidates] for r in results]
+    assert fields[0] == fields[1]
+    assert jobs[0] < 0.6 * jobs[1], jobs  # one of the two pushes is held out
