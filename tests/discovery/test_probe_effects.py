@@ -45,13 +45,13 @@ def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(nul
     assert abs(best.value - 1.4) <= 0.25 * 1.4, best.value
 
 
-def test_a_hidden_damping_ranks_first_and_is_named_far_above_its_default(null, tmp_path):
-    """At 18 /s the fitted value can be found low (12.5-17.9 /s in the benchmark's 5 seeds: a rope that
-    damped moves little either way), so the test asks for the side and the distance from the default (1 /s)."""
+def test_a_hidden_damping_ranks_first_is_named_and_its_value_is_found(null, tmp_path):
+    """18.1 /s is five coarse steps from the default (1 /s) where the base's φ puts the coarse best; it
+    was found at 12.5 until the refits' φ came within 1/8 of a grid step (the benchmark's 5 seeds: 16.7-19.2)."""
     result = diagnosed(null, tmp_path, "damping", 18.1, seed=7)
     best = result.probe.candidates[0]
     assert result.answer == "damping" and best.effect == "damping", result.ranking()
-    assert best.value >= 5.0, best.value
+    assert abs(best.value - 18.1) <= 0.25 * 18.1, best.value
 
 
 def test_a_hidden_mass_is_answered_none_with_the_stiffness_pair_reported(null, tmp_path):
