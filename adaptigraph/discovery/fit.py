@@ -144,8 +144,9 @@ class PhysicsFit:
     def local_fits(self, start: np.ndarray, name: str | None, values: list,
                    known: list | None = None) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """Per value of effect `name` (None: every effect at its default): φ per object from `start` by
-        pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1 times), all values in the
-        same batches: (mean fit cost, [pushes] errors at each object's φ, [E, P] φ).
+        pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1 times, then `REFIT_POLISH`
+        halvings one side), all values in the same batches: (mean fit cost, [pushes] errors at each
+        object's φ, [E, P] φ).
 
         Args:
             known: per value its [pushes] errors at `start` when already replayed (None where not).
@@ -180,12 +181,14 @@ class PhysicsFit:
         spacing = float(np.diff(values).max())
         tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
 
+        def same(a: float, b: float) -> bool:  # (17.7 - 3.3 is not 14.3 in floats)
+            return abs(a - b) <= 1e-9 * spacing
+
         def fit(vs, start: np.ndarray, known=None) -> None:
-            new = sorted(v for v in {float(np.clip(v, lo, hi)) for v in vs}  # (17.7 - 3.3 is not 14.3 in floats)
-                         if all(abs(v - t) > 1e-9 * spacing for t in tried))
+            new = sorted(v for v in {float(np.clip(v, lo, hi)) for v in vs} if not any(same(v, t) for t in tried))
             if not new:
                 return
-            pre = [next((e for g, e in known if abs(g - v) <= 1e-9 * spacing), None) for v in new] if known else None
+            pre = [next((e for g, e in known if same(g, v)), None) for v in new] if known else None
             for v, result in zip(new, self.local_fits(start, name, new, pre)):
                 tried[v] = result
 

@@ -45,20 +45,20 @@ class ReplayErrors:
         """settings[s][e]: the parameters of object e in setting s -> per setting: per push the simulated
         states at the check frames, and [pushes] errors (m). `pushes`: a mask over the flattened pushes
         to replay (default all); the others' states are None and errors NaN."""
-        jobs, index, flat = [], [], 0
-        n = sum(len(e.pushes) for e in self.episodes)
+        flat = [(e, k) for e, episode in enumerate(self.episodes) for k in range(len(episode.pushes))]
+        chosen = [i for i in range(len(flat)) if pushes is None or pushes[i]]
+        jobs, index = [], []
         for s, per_episode in enumerate(settings):
-            flat = 0
-            for e, (episode, params) in enumerate(zip(self.episodes, per_episode)):
-                for k, push in enumerate(episode.pushes):
-                    if pushes is None or pushes[flat]:
-                        jobs.append((push, params, episode.tool_radius, self.frames[e][k]))
-                        index.append((s, e, k, flat))
-                    flat += 1
+            for i in chosen:
+                e, k = flat[i]
+                episode = self.episodes[e]
+                jobs.append((episode.pushes[k], per_episode[e], episode.tool_radius, self.frames[e][k]))
+                index.append((s, i))
         results = self.replays.run(jobs, shapes=True)
-        out_states = [[None] * n for _ in settings]
-        out_errors = [np.full(n, np.nan) for _ in settings]
-        for (s, e, k, i), (sim, shapes) in zip(index, results):
+        out_states = [[None] * len(flat) for _ in settings]
+        out_errors = [np.full(len(flat), np.nan) for _ in settings]
+        for (s, i), (sim, shapes) in zip(index, results):
+            e, k = flat[i]
             out_states[s][i] = sim
             out_errors[s][i] = np.mean([shape_distance(a, b) for a, b in zip(shapes, self.recorded[e][k])])
         return out_states, out_errors
