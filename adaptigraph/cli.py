@@ -205,18 +205,24 @@ def cmd_train(args: argparse.Namespace) -> dict:
     return out
 
 
+def _check_seeds(seeds: int) -> None:
+    if seeds < 1:
+        raise UsageError(f"--seeds: {seeds} is not a positive number of training seeds")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> dict:
     from adaptigraph.dynamics.io import load_model
     from tasks.tracking import resolve_model
 
+    _check_seeds(args.seeds)
     load_model(resolve_model(args.model))  # fail fast on a bad reference or file, before Prefect starts
     _start_flows()
     from flows.models import evaluate
 
-    result = evaluate(model=args.model, progress=not args.no_progress)
+    result = evaluate(model=args.model, seeds=args.seeds, progress=not args.no_progress)
     print(result["table"], file=sys.stderr)
     print(f"plot: {result['plot']}", file=sys.stderr)
-    return {"methods": result["methods"], "gaps": result["gaps"], "run_id": result["run_id"], "plot": result["plot"]}
+    return {k: result[k] for k in ("methods", "gaps", "seeds", "models", "run_id", "plot", "results", "per_seed_runs")}
 
 
 def _check_model_and_file(model_ref: str, measurements: str):
@@ -257,10 +263,11 @@ def cmd_estimate(args: argparse.Namespace) -> dict:
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
+    _check_seeds(args.seeds)
     _start_flows()
     from flows.models import demo
 
-    result = demo(material=args.material, profile=args.profile, progress=True)
+    result = demo(material=args.material, profile=args.profile, seed=args.seed, seeds=args.seeds, progress=True)
     data, model, evaluation = result["generate"], result["train"], result["evaluate"]
     print(f"dataset: {data['path']}", file=sys.stderr)
     print(f"model: {model['model_uri']} (run {model['run_id']})", file=sys.stderr)
@@ -275,7 +282,7 @@ def cmd_demo(args: argparse.Namespace) -> dict:
     return {"generate": {"dataset": data["path"], "sha256": data["sha256"], "episodes": data["episodes"],
                          "cache_hit": data["cache_hit"]},
             "train": {"model_uri": model["model_uri"], "run_id": model["run_id"], "cache_hit": model["cache_hit"]},
-            "evaluate": {k: evaluation[k] for k in ("methods", "gaps", "run_id", "plot")},
+            "evaluate": {k: evaluation[k] for k in ("methods", "gaps", "seeds", "models", "run_id", "plot", "results")},
             "estimate": {"estimates": estimates, "run_id": result["estimate"]["run_id"]}}
 
 
@@ -468,8 +475,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from", metavar="MODEL",
                    help="warm-start from this model (after add-effect: the model before; fewer epochs)")
     p.add_argument("--no-progress", action="store_true")
-    p = add("evaluate", cmd_evaluate, "compare a model with the baselines on held-out objects")
+    p = add("evaluate", cmd_evaluate, "compare a model with the baselines on held-out objects, over training seeds")
     p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
+    p.add_argument("--seeds", type=int, default=3,
+                   help="training seeds (the model's and the next ones; ours is retrained at those; default 3)")
     p.add_argument("--no-progress", action="store_true")
     p = add("estimate", cmd_estimate, "estimate each object's physical properties from its recorded pushes")
     p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
@@ -530,6 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("demo", cmd_demo, "the main job on embedded defaults: quick rope data, model, comparison table")
     p.add_argument("--material", default="rope")
     p.add_argument("--profile", default="quick")
+    p.add_argument("--seed", type=int, default=0, help="data seed, also the first training seed")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds of the comparison (default 3)")
     return parser
 
 

@@ -73,6 +73,8 @@ class Training(_Strict):
         default=["ours", "separate_gnn"], min_length=1,
         description="model variants trained per material (the evaluation trains its baselines anyway)")
     epochs: int | None = Field(None, ge=1, le=10_000, description="None: the profile's budget")
+    seeds: int = Field(3, ge=1, le=20, description="training seeds per data set the evaluation pools (ours and "
+                       "the baselines are trained at each; one seed's ordering is within what a seed changes)")
     batch_size: int | None = Field(None, ge=1, le=4096)
     learning_rate: float | None = Field(None, gt=0.0, le=1.0)
     model: ModelSize = ModelSize()

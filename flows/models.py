@@ -6,15 +6,18 @@ import dataclasses
 import time
 
 from prefect import flow, task
+from prefect.futures import as_completed
 
 from adaptigraph.dynamics.config import PROFILES, ModelInputError, warm_epochs
 from flows.common import cached_call, refresh_requested
 from flows.estimation import estimate
 from flows.generate import generate
 from tasks.estimation import held_out_objects
-from tasks.models import evaluate_models, train_model
+from tasks.models import evaluate_models, pool_evaluations, train_model
 from tasks.tracking import model_ok
 
+TRAINING_SEEDS = 3  # an ordering shown at one training seed is within what a seed changes
+SIDE_BY_SIDE = 2  # trainings at once: one core each on this machine
 HELD_OUT_OBJECTS = 12  # test-split objects the demo estimates (a few seconds each)
 ESTIMATION_PUSHES = 3  # estimate from the first three pushes, check on the last two
 
@@ -47,25 +50,78 @@ def baseline_variants(datasets: list[dict]) -> list[str]:
     return ["separate_gnn"] + (["unified_gnn"] if len({d["material"] for d in datasets}) > 1 else [])
 
 
-def train_variants(datasets: list[dict], variants: list[str], profile: str, train_config: dict, overrides: dict,
-                   progress: bool, tracking: dict | None = None) -> dict[str, tuple[dict, bool]]:
-    """Train several variants side by side (on the flow's task runner: threads, a core each, or a Dask
-    cluster) -> {variant: (ref, cache_hit)}."""
-    args = dict(datasets=datasets, profile=profile, train_config=train_config, overrides=overrides, progress=progress,
-                tracking=tracking)
-    futures = {}
-    for v in variants:
-        fresh = refresh_requested(train_model, {**args, "variant": v})
-        futures[v] = (train_model.with_options(refresh_cache=True) if fresh else train_model).submit(variant=v, **args)
-    out = {}
-    for variant, future in futures.items():
-        future.wait()
+def train_jobs(datasets: list[dict], jobs: list[tuple[str, dict]], profile: str, overrides: dict, progress: bool,
+               tracking: dict | None = None, side_by_side: int | None = None,
+               init: dict | None = None) -> list[tuple[dict, bool]]:
+    """Train (variant, train_config) jobs on the flow's task runner (threads, a core each, or a Dask
+    cluster), at most `side_by_side` at once (all by default): the next starts as soon as one ends,
+    a cache hit at once -> per job (ref, cache_hit), in order.
+
+    `init`: the model "ours" jobs warm-start from (baselines always train from scratch)."""
+    out: list[tuple[dict, bool] | None] = [None] * len(jobs)
+    limit = side_by_side or max(1, len(jobs))
+    waiting, running = list(range(len(jobs))), {}
+    while waiting or running:
+        while waiting and len(running) < limit:
+            i = waiting.pop(0)
+            variant, train_config = jobs[i]
+            args = dict(datasets=datasets, variant=variant, profile=profile, train_config=train_config,
+                        overrides=overrides, progress=progress, tracking=tracking,
+                        **({"init": init} if init and variant == "ours" else {}))
+            fresh = refresh_requested(train_model, args)
+            future = (train_model.with_options(refresh_cache=True) if fresh else train_model).submit(**args)
+            running[future] = (i, args)
+        future = next(as_completed(list(running)))
+        i, args = running.pop(future)
         ref, hit = future.result(), future.state.name == "Cached"
         if hit and not model_ok(ref):  # its MLflow records were deleted since: train again
-            ref, hit = cached_call(train_model.with_options(refresh_cache=True), model_ok, submit=True,
-                                   variant=variant, **args)
-        out[variant] = (ref, hit)
+            ref, hit = cached_call(train_model.with_options(refresh_cache=True), model_ok, submit=True, **args)
+        out[i] = (ref, hit)
     return out
+
+
+def train_variants(datasets: list[dict], variants: list[str], profile: str, train_config: dict, overrides: dict,
+                   progress: bool, tracking: dict | None = None) -> dict[str, tuple[dict, bool]]:
+    """Train several variants side by side -> {variant: (ref, cache_hit)}."""
+    done = train_jobs(datasets, [(v, train_config) for v in variants], profile, overrides, progress, tracking)
+    return dict(zip(variants, done))
+
+
+def seed_configs(train_config: dict, seeds: int) -> list[dict]:
+    """The training settings at `seeds` training seeds: the given one first, then the next ones."""
+    if seeds < 1:
+        raise ModelInputError(f"seeds must be at least 1, not {seeds}")
+    return [{**train_config, "seed": train_config["seed"] + i} for i in range(seeds)]
+
+
+def evaluate_over_seeds(ours: dict, datasets: list[dict], profile: str, train_config: dict, overrides: dict,
+                        seeds: int, progress: bool, tracking: dict | None = None, init: dict | None = None,
+                        submit: bool = False, side_by_side: int | None = SIDE_BY_SIDE) -> tuple[dict, bool]:
+    """Ours (given, at train_config's seed) retrained at the other seeds, every baseline at every seed,
+    `side_by_side` trainings at a time; one held-out comparison per seed, then their pooling
+    (`pool_evaluations`) -> (pooled result, cache_hit of the pooling)."""
+    configs = seed_configs(train_config, seeds)
+    baselines = baseline_variants(datasets)
+    jobs = [(v, c) for i, c in enumerate(configs) for v in (["ours"] if i else []) + baselines]
+    trained = dict(zip([(v, c["seed"]) for v, c in jobs],
+                       train_jobs(datasets, jobs, profile, overrides, progress, tracking, side_by_side, init)))
+    evaluations, models = [], []
+    for i, c in enumerate(configs):
+        mine = ours if i == 0 else trained[("ours", c["seed"])][0]
+        models.append(mine["model_uri"])
+        evaluations.append(cached_call(evaluate_models, _plotted, submit=submit,
+                                       ours={"model_uri": mine["model_uri"], "run_id": mine["run_id"]},
+                                       baselines={v: trained[(v, c["seed"])][0] for v in baselines},
+                                       datasets=datasets, train_config=c, tracking=tracking)[0])
+    return cached_call(pool_evaluations, _plotted, submit=submit, evaluations=evaluations,
+                       seeds=[c["seed"] for c in configs], models=models, ours_run_id=ours["run_id"], tracking=tracking)
+
+
+def _plotted(result: dict) -> bool:
+    """A cached evaluation still holds: its plot and results file are there."""
+    from pathlib import Path
+
+    return Path(result["plot"]).is_file() and Path(result.get("results", "")).is_file()
 
 
 @flow(name="train")
@@ -100,8 +156,9 @@ def describe_model(model: str) -> dict:
 
 
 @flow(name="evaluate")
-def evaluate(model: str, progress: bool = True) -> dict:
-    """Held-out comparison of a model ('ours') with baselines trained on the same data and budget."""
+def evaluate(model: str, seeds: int = TRAINING_SEEDS, progress: bool = True) -> dict:
+    """Held-out comparison of a model ('ours') with baselines trained on the same data and budget, over
+    `seeds` training seeds (the model's own and the next ones: ours is retrained at those)."""
     start = time.perf_counter()
     info = describe_model(model)
     datasets = [generate(material=d["material"], profile=d["profile"], seed=d["seed"], progress=progress)
@@ -110,24 +167,22 @@ def evaluate(model: str, progress: bool = True) -> dict:
         if new["sha256"] != old["sha256"]:
             raise ModelInputError(f"data set {old['path']} changed since the model was trained (sha256 differs)")
     datasets = [dataset_ref(d) for d in datasets]
-    ours = {"model_uri": model, "run_id": info["run_id"]}
-    trained = train_variants(datasets, baseline_variants(datasets), info["profile"], info["train_config"],
-                             info["overrides"], progress)
-    baselines = {variant: ref for variant, (ref, _) in trained.items()}
-    result = evaluate_models(ours, baselines, datasets, info["train_config"])
+    result, _ = evaluate_over_seeds({"model_uri": model, "run_id": info["run_id"]}, datasets, info["profile"],
+                                    info["train_config"], info["overrides"], seeds, progress, init=info.get("init"))
     return {**result, "seconds": round(time.perf_counter() - start, 3)}
 
 
-
 @flow(name="demo")
-def demo(material: str = "rope", profile: str = "quick", seed: int = 0, progress: bool = True) -> dict:
-    """The main job: data, the model and its baseline trained side by side, the held-out comparison."""
+def demo(material: str = "rope", profile: str = "quick", seed: int = 0, seeds: int = TRAINING_SEEDS,
+         progress: bool = True) -> dict:
+    """The main job: data, the model and its baseline trained side by side, the held-out comparison over
+    `seeds` training seeds, and estimates of held-out objects' properties."""
     start = time.perf_counter()
     data = generate(material=material, profile=profile, seed=seed, progress=progress)
     train_config, overrides = training_settings(profile, None, seed)
     trained = train_variants([dataset_ref(data)], ["ours", "separate_gnn"], profile, train_config, overrides, progress)
     ours, hit = trained["ours"]
-    evaluation = evaluate(model=ours["model_uri"], progress=progress)
+    evaluation = evaluate(model=ours["model_uri"], seeds=seeds, progress=progress)
     objects = held_out_objects(dataset_ref(data), train_config, HELD_OUT_OBJECTS)
     estimates = estimate(model=ours["model_uri"], measurements=objects["path"], pushes=ESTIMATION_PUSHES)
     return {"generate": data, "train": {**ours, "cache_hit": hit, "dataset": dataset_ref(data)},

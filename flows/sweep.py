@@ -28,8 +28,10 @@ from adaptigraph.experiment import (
 from flows.common import cached_call, refreshing
 from flows.generate import generation_args
 from flows.models import (
+    SIDE_BY_SIDE,
     baseline_variants,
     dataset_ref,
+    evaluate_over_seeds,
     train_variants,
     training_settings,
 )
@@ -39,7 +41,7 @@ from tasks.data import generate_data, reference_ok
 STAGE_TASKS = {
     "generate": {"generate_data"},
     "train": {"train_model"},
-    "evaluate": {"evaluate_models"},
+    "evaluate": {"evaluate_models", "pool_evaluations"},
     "estimate": {"held_out_objects", "estimate_properties"},
     "discover": {"null_comparison", "compare_measurements", "null_probe", "diagnose_measurements"},
 }
@@ -181,8 +183,6 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
                    lineage: Lineage) -> dict:
     from flows.estimation import estimate_file
     from tasks.estimation import held_out_objects
-    from tasks.models import evaluate_models
-
     submit = _on_cluster()
     out: dict = {}
     args = generation_args(material, spec.profile, seed, workers=spec.cluster.workers)
@@ -202,13 +202,12 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
     out["train"] = {v: {**ref, "cache_hit": hit} for v, (ref, hit) in trained.items()}
     ours = trained["ours"][0]
     if "evaluate" in stages:
-        baselines = {v: trained[v][0] for v in baseline_variants([dataset])}
-        result, hit = cached_call(evaluate_models, lambda r: Path(r["plot"]).is_file(), submit=submit,
-                                  ours={"model_uri": ours["model_uri"], "run_id": ours["run_id"]},
-                                  baselines=baselines, datasets=[dataset], train_config=train_config,
-                                  tracking=tracking)
+        result, hit = evaluate_over_seeds({"model_uri": ours["model_uri"], "run_id": ours["run_id"]}, [dataset],
+                                          spec.profile, train_config, overrides, spec.training.seeds, True, tracking,
+                                          submit=submit, side_by_side=None if submit else SIDE_BY_SIDE)
         lineage.record("evaluate", result["run_id"], hit)
-        out["evaluate"] = {**{k: result[k] for k in ("run_id", "methods", "gaps", "plot")}, "cache_hit": hit}
+        out["evaluate"] = {**{k: result[k] for k in ("run_id", "methods", "gaps", "seeds", "models", "plot")},
+                           "cache_hit": hit}
     if "estimate" in stages:
         objects, hit_objects = cached_call(held_out_objects, reference_ok, dataset=dataset,
                                            train_config=train_config, count=spec.estimation.objects)

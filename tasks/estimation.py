@@ -54,13 +54,14 @@ def _log_episode(adaptation, names: list[str], parent: str, experiment: str) -> 
 def estimate_properties(model_uri: str, model_sha256: str, measurements: dict, pushes: int | None,
                         search_config: dict, tracking: dict | None = None) -> dict:
     """Estimate φ of each episode (object); returns {run_id, results (JSON path), estimates}."""
+    from adaptigraph.dynamics.device import pick_device
     from adaptigraph.dynamics.io import load_model
     from adaptigraph.episodes import EpisodeReader
     from adaptigraph.estimation.adapt import adapt
     from adaptigraph.estimation.search import SearchConfig
     from registry import get_material
 
-    model, _ = load_model(resolve_model(model_uri))
+    model, _ = load_model(resolve_model(model_uri), pick_device())  # a GPU when there is one
     config = SearchConfig(**search_config)
     estimates = {}
     experiment, parent = run_place(tracking)

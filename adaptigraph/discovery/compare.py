@@ -113,7 +113,7 @@ def one_step_residuals(model: LearnedSimulator, pushes: list[StepPush], phis: di
         for start in range(0, len(windows), BATCH):
             chosen = list(range(start, min(start + BATCH, len(windows))))
             state, futures, targets = windows.batch(chosen, phi_override=phis)
-            pred = model.step(state, futures[0]).numpy()
+            pred = model.step(state, futures[0]).cpu().numpy()
             ob = np.cumsum([0] + state.object_counts)
             tb = np.cumsum([0] + state.tool_counts)
             objects, tools, nxt, truth = (state.objects[-1].numpy(), state.tools[-1].numpy(), futures[0].numpy(),

@@ -9,6 +9,7 @@ from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.dynamics.windows import StepPush
 
 BINS = 4  # property bins over the normalized training range
+METRIC = "rollout_chamfer"  # the headline: Chamfer between the predicted and recorded states a push ends in
 
 
 def methods_for(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator],
@@ -21,7 +22,7 @@ def methods_for(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator],
     return methods
 
 
-def paired_gap(rows_a: list[dict], rows_b: list[dict], metric: str = "rollout_chamfer") -> dict:
+def paired_gap(rows_a: list[dict], rows_b: list[dict], metric: str = METRIC) -> dict:
     """b − a per object: mean, std over objects, and the fraction of objects where a is better."""
     a, b = per_object(rows_a, metric), per_object(rows_b, metric)
     d = np.array([b[k] - a[k] for k in a])
@@ -47,7 +48,7 @@ def compare(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test
     for name, (model, phis) in methods_for(ours, baselines, test).items():
         rows = evaluate_pushes(model, test, phis)
         results[name] = {"summary": summarize(rows), "rows": rows,
-                         "bins": property_bins(rows, test, ours, "rollout_chamfer")}
+                         "bins": property_bins(rows, test, ours, METRIC)}
     best = results["ours_true_phi"]["rows"]
     gaps = {name: paired_gap(best, r["rows"]) for name, r in results.items() if name != "ours_true_phi"}
     return {"methods": results, "gaps_vs_ours_true_phi": gaps,
@@ -84,14 +85,17 @@ def plot(result: dict, path: str) -> None:
     left.set_xticks(range(len(names)), [n.replace("_", "\n") for n in names], fontsize=8)
     left.set_ylabel("rollout Chamfer at push end (mm)")
     left.set_title("held-out objects")
-    for n in names:
-        bins = result["methods"][n]["bins"]
-        centres = [(b["low"] + b["high"]) / 2 for b in bins]
-        right.plot(centres, [b["rollout_chamfer"] * 1e3 for b in bins], marker="o", label=n)
-    right.set_xlabel(f"normalized {result['property']}")
-    right.set_ylabel("rollout Chamfer (mm)")
-    right.legend(fontsize=8)
-    right.set_title("by property bin")
+    plot_bins(right, {n: r["bins"] for n, r in result["methods"].items()}, result["property"], "by property bin")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_bins(ax, bins: dict[str, list[dict]], prop: str, title: str) -> None:
+    """Rollout Chamfer per property bin, a line per method (`bins`: per method its `property_bins`)."""
+    for name, rows in bins.items():
+        ax.plot([(b["low"] + b["high"]) / 2 for b in rows], [b[METRIC] * 1e3 for b in rows], marker="o", label=name)
+    ax.set_xlabel(f"normalized {prop}")
+    ax.set_ylabel("rollout Chamfer (mm)")
+    ax.legend(fontsize=8)
+    ax.set_title(title)

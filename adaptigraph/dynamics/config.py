@@ -110,17 +110,27 @@ class ModelConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     steps_ahead: int = 3  # K-step autoregressive loss with backpropagation through time (paper: 3)
+    rollout_prefix: int = 0  # steps a window is first rolled out by the model itself, without gradient, at
+    # the end of the curriculum (the pushforward trick), so the K loss steps start from states its own
+    # rollouts reach. Off: with position targets, a prefix of 1-2 steps made the validation rollouts
+    # worse at once (quick, seed 0: 32.1 mm at epoch 10, then 34.4 and 40.2 mm), as did backpropagating
+    # through whole pushes (K growing to 10: 32 -> 53 mm); a rollout's drift is larger than a step,
+    # so a target that undoes it asks for jumps no rope makes
+    curriculum: tuple[float, float] = (0.5, 0.75)  # the prefix grows from 0 to rollout_prefix between these
+    # fractions of the epochs: first a good one-step model, then robustness to its own errors
     batch_size: int = 16  # graphs per batch; 128 in the paper on a GPU; on a CPU budget more, smaller steps
     # learned more per second (measured: batch 16 at lr 2e-3 beat 32 at 1e-3 in the same wall time)
     learning_rate: float = 2e-3  # Adam (paper: 1e-3)
     lr_decay: float = 0.1  # final learning rate as a fraction of the first (exponential decay)
     epochs: int = 20  # passes over the training windows; the paper's 100k iterations are a GPU budget
-    noise: float = 6e-4  # m, std of Gaussian noise on input positions: robustness to own errors
+    noise: float = 6e-4  # m, std of the random walk on input histories at the newest position (GNS):
+    # robustness to the model's own errors
     validation_fraction: float = 0.1  # of episodes, split by object, never by frame
     test_fraction: float = 0.2  # held-out objects (200 of the paper profile's 1000)
     split_seed: int = 0  # permutation of episodes into train/validation/test
     seed: int = 0  # initialization and batch order
     threads: int = 2  # torch intra-op threads: the machine has 2 cores
+    device: str = "auto"  # a CUDA GPU when torch sees one (or $ADAPTIGRAPH_DEVICE), else the CPU
 
 
 # The ablation's variants differ only in what conditions the model (paper, Sec. IV and appendix A).

@@ -52,7 +52,7 @@ def one_step_errors(model: LearnedSimulator, pushes: list[StepPush], phis: list[
         for start in range(0, len(windows), BATCH):
             chosen = list(range(start, min(start + BATCH, len(windows))))
             state, futures, targets = windows.batch(chosen, phi_override=by_episode)
-            pred = model.step(state, futures[0])
+            pred = model.step(state, futures[0]).cpu()
             bounds = np.cumsum([0] + state.object_counts)
             for k, w in enumerate(chosen):
                 p = push_of[w]

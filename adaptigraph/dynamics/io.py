@@ -32,8 +32,8 @@ def save_model(model: LearnedSimulator, path: str | Path, extra: dict | None = N
     return path
 
 
-def load_model(path: str | Path) -> tuple[LearnedSimulator, dict]:
-    """Rebuild a model from its file; returns (model in eval mode, extra)."""
+def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[LearnedSimulator, dict]:
+    """Rebuild a model from its file; returns (model in eval mode on `device`, extra)."""
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
     except FileNotFoundError:
@@ -54,5 +54,5 @@ def load_model(path: str | Path) -> tuple[LearnedSimulator, dict]:
     except RuntimeError as exc:
         first = str(exc).splitlines()[1].strip() if len(str(exc).splitlines()) > 1 else str(exc)
         raise ModelFileError(f"{path}: weights do not fit the model its config builds ({first})") from None
-    model.eval()
+    model.to(device).eval()
     return model, payload.get("extra", {})

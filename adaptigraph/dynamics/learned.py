@@ -42,6 +42,13 @@ class State:
         return State(self.objects[:, :objects], self.tools[:, :tools], self.object_counts[:graphs],
                      self.tool_counts[:graphs], self.materials[:graphs], self.phi[:graphs])
 
+    def to(self, device: torch.device) -> State:
+        """The same batch on `device` (itself when already there)."""
+        if self.objects.device == device:
+            return self
+        return State(self.objects.to(device), self.tools.to(device), self.object_counts, self.tool_counts,
+                     self.materials, self.phi.to(device))
+
     def advanced(self, objects_next: torch.Tensor, tools_next: torch.Tensor) -> State:
         """The state one step later: histories shifted by one."""
         return State(torch.cat([self.objects[1:], objects_next[None]]), torch.cat([self.tools[1:], tools_next[None]]),
@@ -95,6 +102,11 @@ class LearnedSimulator(nn.Module):
                                     config.propagation_steps, config.mlp_layers, config.layer_norm,
                                     config.global_context, 3 * config.rigid_motion)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the weights are: inputs are moved there by `step`, rollouts come back where they came from."""
+        return next(self.parameters()).device
+
     # ---- features ---------------------------------------------------------------------------
     @property
     def node_features(self) -> int:
@@ -141,12 +153,13 @@ class LearnedSimulator(nn.Module):
     def edges(self, state: State) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """receivers, senders [E] and the tool-edge flag [E] of `graph`, as tensors."""
         e = self.graph(state)
-        return torch.from_numpy(e.receivers), torch.from_numpy(e.senders), torch.from_numpy(e.tool)
+        return tuple(torch.from_numpy(x).to(state.objects.device) for x in (e.receivers, e.senders, e.tool))
 
     def shared_edges(self, state: State, tools_next: torch.Tensor) -> SharedEdges:
         """This step's edges and edge latents, to share among copies of the batch that differ only in φ."""
+        state, tools_next = state.to(self.device), tools_next.to(self.device)
         e = self.graph(state)
-        receivers, senders, tool_edge = torch.from_numpy(e.receivers), torch.from_numpy(e.senders), torch.from_numpy(e.tool)
+        receivers, senders, tool_edge = (torch.from_numpy(x).to(self.device) for x in (e.receivers, e.senders, e.tool))
         latents = self.network.edge_encoder(self.edge_inputs(state, tools_next, receivers, senders, tool_edge))
         return SharedEdges(e, latents, state.objects.shape[1], state.tools.shape[1])
 
@@ -161,18 +174,21 @@ class LearnedSimulator(nn.Module):
         n_obj, n_tool = state.objects.shape[1], state.tools.shape[1]
         pos = torch.cat([state.objects, state.tools], dim=1)  # [h, V, 3]
         vel = (pos[1:] - pos[:-1]) / norm.velocity  # [h-1, V, 3]
-        graph_of = torch.cat([torch.repeat_interleave(torch.arange(len(state.materials)), torch.tensor(counts))
+        device = pos.device
+        graph_of = torch.cat([torch.repeat_interleave(torch.arange(len(state.materials), device=device),
+                                                      torch.tensor(counts, device=device))
                               for counts in (state.object_counts, state.tool_counts)])
-        is_object = torch.cat([torch.ones(n_obj), torch.zeros(n_tool)])
+        is_object = torch.cat([torch.ones(n_obj, device=device), torch.zeros(n_tool, device=device)])
         parts = [torch.stack([is_object, 1 - is_object], dim=1)]
         if c.use_material:
             names = [m.name for m in c.materials]
-            onehot = torch.eye(len(names))[[names.index(m) for m in state.materials]]
+            onehot = torch.eye(len(names), device=device)[[names.index(m) for m in state.materials]]
             parts.append(onehot[graph_of])
         if c.use_properties:
             parts.append(state.phi.to(pos.dtype)[graph_of] * is_object[:, None])
         parts.append(vel.permute(1, 0, 2).reshape(len(is_object), -1))
-        tool_move = torch.cat([torch.zeros(n_obj, 3), (tools_next - state.tools[-1]) / norm.tool])
+        tool_move = torch.cat([torch.zeros(n_obj, 3, dtype=pos.dtype, device=device),
+                               (tools_next - state.tools[-1]) / norm.tool])
         parts.append(tool_move)
         return torch.cat(parts, dim=1).float(), graph_of
 
@@ -193,12 +209,15 @@ class LearnedSimulator(nn.Module):
         """Predicted object positions one step ahead, [No, 3] m; the tool moves to `tools_next` [Mt, 3].
 
         `shared`: this state's edges, built beforehand (`shared_edges`); by default built here.
+        Inputs are moved to the model's device; the prediction is there.
         """
+        state, tools_next = state.to(self.device), tools_next.to(self.device)
         if shared is None:
             receivers, senders, tool_edge = self.edges(state)
             edges, latents = self.edge_inputs(state, tools_next, receivers, senders, tool_edge), None
         else:
-            receivers, senders, edges, latents = shared.receivers, shared.senders, None, shared.latents
+            receivers, senders = shared.receivers.to(self.device), shared.senders.to(self.device)
+            edges, latents = None, shared.latents
         nodes, graph_of = self.node_inputs(state, tools_next)
         need_graphs = self.config.global_context or self.config.rigid_motion
         out = self.network(nodes, edges, receivers, senders, graph_of if need_graphs else None, edge_latents=latents)
@@ -215,8 +234,9 @@ class LearnedSimulator(nn.Module):
         unit moves a particle one edge-length scale away from the centroid by one displacement unit."""
         norm = self.config.normalization
         objects = state.objects[-1]  # float64: arms from the centroid, exact under any shift
-        counts = torch.tensor(state.object_counts, dtype=objects.dtype).clamp_min(1.0)
-        centroid = torch.zeros(len(counts), 3, dtype=objects.dtype).index_add_(0, graph_of, objects) / counts[:, None]
+        counts = torch.tensor(state.object_counts, dtype=objects.dtype, device=objects.device).clamp_min(1.0)
+        centroid = (torch.zeros(len(counts), 3, dtype=objects.dtype, device=objects.device)
+                    .index_add_(0, graph_of, objects) / counts[:, None])
         r = (objects - centroid[graph_of]) / norm.position
         m = motion.to(objects.dtype)[graph_of]
         return torch.stack([m[:, 0] - m[:, 2] * r[:, 1], m[:, 1] + m[:, 2] * r[:, 0], torch.zeros_like(m[:, 0])], dim=1)
@@ -228,14 +248,16 @@ class LearnedSimulator(nn.Module):
             tools_future: [S, Mt, 3] tool positions at the next S steps, m.
             first: the first step's edges, built beforehand (`shared_edges`).
         Returns:
-            [S, No, 3] predicted object positions, m.
+            [S, No, 3] predicted object positions, m, on the device `state` came on.
         """
+        home = state.objects.device
+        state, tools_future = state.to(self.device), tools_future.to(self.device)
         out = []
         for s, tools_next in enumerate(tools_future):
             nxt = self.step(state, tools_next, first if s == 0 else None)
             out.append(nxt)
             state = state.advanced(nxt, tools_next)
-        return torch.stack(out)
+        return torch.stack(out).to(home)
 
     def trajectories(self, state: State, tools_future: torch.Tensor, steps: list[int]) -> list[torch.Tensor]:
         """Each graph's predicted object positions at each of its own steps, [S_g, N_g, 3] m per graph.
@@ -246,6 +268,8 @@ class LearnedSimulator(nn.Module):
         if any(a < b for a, b in zip(steps, steps[1:])):
             raise ValueError("trajectories needs the graphs ordered by non-increasing step count")
         out: list[list[torch.Tensor]] = [[] for _ in steps]
+        home = state.objects.device
+        state, tools_future = state.to(self.device), tools_future.to(self.device)
         tool_end = np.cumsum(state.tool_counts)
         for s, tools_next in enumerate(tools_future[: max(steps, default=0)]):
             active = sum(n > s for n in steps)
@@ -256,4 +280,4 @@ class LearnedSimulator(nn.Module):
             for g in range(active):
                 out[g].append(nxt[starts[g]:starts[g + 1]])
             state = state.advanced(nxt, tools_next)
-        return [torch.stack(t) for t in out]
+        return [torch.stack(t).to(home) for t in out]

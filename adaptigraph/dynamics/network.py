@@ -66,7 +66,7 @@ class Propagation(nn.Module):
         incoming = torch.zeros_like(v).index_add_(0, receivers, e)
         parts = [v, incoming]
         if self.global_context:
-            pooled = torch.zeros(len(graph_size), v.shape[1], dtype=v.dtype).index_add_(0, graph_of, v)
+            pooled = torch.zeros(len(graph_size), v.shape[1], dtype=v.dtype, device=v.device).index_add_(0, graph_of, v)
             parts.append(self.graph(pooled / graph_size[:, None]).index_select(0, graph_of))
         v = self.node(torch.cat(parts, dim=-1)).add_(v)
         return v, e
@@ -105,5 +105,5 @@ class GraphNetwork(nn.Module):
             v, e = step(v, e, receivers, senders, graph_of, size)
         if self.graph_decoder is None:
             return self.decoder(v)
-        pooled = torch.zeros(len(size), v.shape[1], dtype=v.dtype).index_add_(0, graph_of, v) / size[:, None]
+        pooled = torch.zeros(len(size), v.shape[1], dtype=v.dtype, device=v.device).index_add_(0, graph_of, v) / size[:, None]
         return self.decoder(v), self.graph_decoder(pooled)

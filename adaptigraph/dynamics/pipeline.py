@@ -71,4 +71,8 @@ def evaluate(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], pat
 
 
 def train_config_from(data: dict) -> TrainConfig:
-    return TrainConfig(**{f.name: data[f.name] for f in dataclasses.fields(TrainConfig) if f.name in data})
+    """A TrainConfig from its dict (JSON turns tuples into lists)."""
+    values = {f.name: data[f.name] for f in dataclasses.fields(TrainConfig) if f.name in data}
+    if "curriculum" in values:
+        values["curriculum"] = tuple(values["curriculum"])
+    return TrainConfig(**values)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import sys
@@ -14,9 +15,11 @@ import numpy as np
 import torch
 
 from adaptigraph.dynamics.config import ModelConfig, ModelInputError, Normalization, TrainConfig
+from adaptigraph.dynamics.device import pick_device
 from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
 from adaptigraph.dynamics.network import initialize
 from adaptigraph.dynamics.windows import StepPush, Windows
+from adaptigraph.metrics import chamfer
 
 STAT_WINDOWS = 512  # windows sampled to estimate the normalization statistics
 
@@ -28,8 +31,10 @@ class TrainingDiverged(RuntimeError):
 @dataclass
 class TrainResult:
     model: LearnedSimulator
-    history: list[dict] = field(default_factory=list)  # per epoch: epoch, train_loss, validation_loss, seconds
+    history: list[dict] = field(default_factory=list)  # per epoch: epoch, rollout_prefix, train_loss,
+    # validation_loss, validation_rollout (m), seconds
     resumed_from: int = 0
+    best_epoch: int = 0  # the epoch whose weights `model` holds: lowest validation rollout error
 
 
 def with_phi_means(config: ModelConfig, pushes: list[StepPush]) -> ModelConfig:
@@ -105,15 +110,28 @@ def warm_start(model: LearnedSimulator, base: LearnedSimulator) -> None:
 
 def k_step_loss(model: LearnedSimulator, windows: Windows, chosen, noise: float = 0.0,
                 generator: torch.Generator | None = None) -> torch.Tensor:
-    """Mean over the K steps of the MSE of object positions, in units of the displacement scale."""
+    """Mean over the loss steps of the chosen windows of the squared position error of every object
+    particle, in units of the displacement scale. Each window's prefix steps are rolled out first (as
+    far as every window of the batch has one, without gradient) and carry no loss; nor do padded steps
+    past a push's end."""
     state, futures, targets = windows.batch(chosen, noise, generator)
+    device = model.device
+    state, futures, targets = state.to(device), futures.to(device), targets.to(device)
     scale = model.config.normalization.velocity
-    loss = 0.0
-    for k in range(windows.ahead):
+    counts = torch.tensor(state.object_counts, device=device)
+    per_node = torch.repeat_interleave(torch.tensor(windows.lengths(chosen), device=device), counts)  # [No] steps
+    free = torch.repeat_interleave(torch.tensor(windows.prefixes(chosen), device=device), counts)  # [No] no loss
+    shared = int(free.min())
+    with torch.no_grad():
+        for k in range(shared):
+            state = state.advanced(model.step(state, futures[k]), futures[k])
+    total = 0.0
+    for k in range(shared, len(futures)):
         nxt = model.step(state, futures[k])
-        loss = loss + ((nxt - targets[k]) / scale).pow(2).sum(dim=-1).mean()
+        err = ((nxt - targets[k]) / scale).pow(2).sum(dim=-1)
+        total = total + (err * ((per_node > k) & (free <= k))).sum()
         state = state.advanced(nxt, futures[k])
-    return loss / windows.ahead
+    return total / (per_node - free).sum()
 
 
 def evaluate_loss(model: LearnedSimulator, windows: Windows, batch_size: int) -> float:
@@ -121,6 +139,40 @@ def evaluate_loss(model: LearnedSimulator, windows: Windows, batch_size: int) ->
         losses = [float(k_step_loss(model, windows, range(i, min(i + batch_size, len(windows)))))
                   * (min(i + batch_size, len(windows)) - i) for i in range(0, len(windows), batch_size)]
     return sum(losses) / len(windows)
+
+
+def rollout_error(model: LearnedSimulator, pushes: list[StepPush]) -> float:
+    """Mean over pushes of the Chamfer distance (m) between the state a whole-push rollout from the
+    push's first state ends in and the recorded one, each push given its object's true φ (the
+    training-mean φ where the file has none): the held-out evaluation's headline metric."""
+    from adaptigraph.dynamics.evaluate import rollout_pushes, unit_phi
+
+    def phi(p: StepPush) -> np.ndarray:
+        info = model.config.material(p.material)
+        if p.properties and set(info.properties) <= set(p.properties):
+            return unit_phi(model, p)
+        return np.asarray(info.mean_phi())
+
+    with torch.no_grad():
+        rolled = rollout_pushes(model, pushes, [phi(p) for p in pushes])
+        ends = [chamfer(torch.from_numpy(r[-1]), torch.from_numpy(p.steps.object[-1].astype(np.float64)))
+                for r, p in zip(rolled, pushes)]
+    return float(torch.stack(ends).mean())
+
+
+def rollout_prefix(config: TrainConfig, epoch: int) -> int:
+    """Steps each window is rolled out without gradient at `epoch` (from 0): none until the first
+    `curriculum` fraction of the epochs, then growing linearly to `rollout_prefix` at the second."""
+    start, end = config.curriculum
+    progress = epoch / max(1, config.epochs - 1)
+    grown = float(np.clip((progress - start) / max(end - start, 1e-9), 0.0, 1.0))
+    return int(round(config.rollout_prefix * grown))
+
+
+def windows_per_batch(config: TrainConfig, prefix: int) -> int:
+    """Windows in a batch whose windows start with `prefix` steps without gradient: each costs about a
+    third of a training step, so a batch costs about what `batch_size` windows without a prefix do."""
+    return max(2, int(round(config.batch_size * config.steps_ahead / (config.steps_ahead + prefix / 3))))
 
 
 def _save(path: Path, payload: dict) -> None:
@@ -142,6 +194,7 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
         TrainingDiverged: a NaN/inf loss, naming the epoch and batch (the checkpoint keeps the last good epoch).
     """
     torch.set_num_threads(config.threads)
+    device = pick_device(config.device)
     model_config = with_phi_means(model_config, train_pushes)
     model = LearnedSimulator(model_config)
     norm = init.config.normalization if init is not None else normalization_from(train_pushes, model, config.seed)
@@ -149,28 +202,32 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
     initialize(model, config.seed)
     if init is not None:
         warm_start(model, init)
+    model.to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
-    train_w = Windows(train_pushes, model, config.steps_ahead)
     val_w = Windows(validation_pushes, model, config.steps_ahead) if validation_pushes else None
-    per_epoch = math.ceil(len(train_w) / config.batch_size)
+    per_epoch = math.ceil(len(Windows(train_pushes, model, config.steps_ahead)) / config.batch_size)
     gamma = config.lr_decay ** (1.0 / max(1, config.epochs * per_epoch))
     result, start_epoch = TrainResult(model), 0
+    best: dict = {"score": math.inf, "epoch": 0, "model": None}
     checkpoint = Path(checkpoint) if checkpoint else None
     if checkpoint and checkpoint.exists():
-        saved = torch.load(checkpoint, weights_only=True)
+        saved = torch.load(checkpoint, weights_only=True, map_location=device)
         model.load_state_dict(saved["model"]), optimizer.load_state_dict(saved["optimizer"])
         start_epoch, result.history, result.resumed_from = saved["epoch"], saved["history"], saved["epoch"]
+        best = saved["best"]
     for epoch in range(start_epoch, config.epochs):
         started = time.perf_counter()
-        order = np.random.default_rng([config.seed, epoch]).permutation(len(train_w))
+        prefix = rollout_prefix(config, epoch)
+        train_w = Windows(train_pushes, model, config.steps_ahead, truncate=True, prefix=prefix)
+        size = windows_per_batch(config, prefix)
+        order = np.resize(np.random.default_rng([config.seed, epoch]).permutation(len(train_w)), per_epoch * size)
         noise_gen = torch.Generator().manual_seed(config.seed * 100003 + epoch)
         total = 0.0
         model.train()
         for b in range(per_epoch):
             for group in optimizer.param_groups:
                 group["lr"] = config.learning_rate * gamma ** (epoch * per_epoch + b)
-            loss = k_step_loss(model, train_w, order[b * config.batch_size:(b + 1) * config.batch_size],
-                               config.noise, noise_gen)
+            loss = k_step_loss(model, train_w, order[b * size:(b + 1) * size], config.noise, noise_gen)
             if not torch.isfinite(loss):
                 raise TrainingDiverged(f"loss is {float(loss)} at epoch {epoch + 1}, batch {b + 1}; "
                                        f"the checkpoint keeps epoch {epoch}")
@@ -179,16 +236,26 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
             optimizer.step()
             total += loss.item()
         model.eval()
-        row = {"epoch": epoch + 1, "train_loss": total / per_epoch,
+        row = {"epoch": epoch + 1, "rollout_prefix": prefix, "train_loss": total / per_epoch,
                "validation_loss": evaluate_loss(model, val_w, 4 * config.batch_size) if val_w else float("nan"),
-               "seconds": time.perf_counter() - started}
+               "validation_rollout": rollout_error(model, validation_pushes) if validation_pushes else float("nan")}
+        row["seconds"] = time.perf_counter() - started
         result.history.append(row)
+        score = row["validation_rollout"] if validation_pushes else -row["epoch"]  # no validation: the last epoch
+        if score < best["score"]:
+            best = {"score": score, "epoch": row["epoch"], "model": copy.deepcopy(model.state_dict())}
         if progress:
-            print(f"{label}{' ' if label else ''}epoch {row['epoch']}/{config.epochs}: train {row['train_loss']:.4f}, "
-                  f"validation {row['validation_loss']:.4f} ({row['seconds']:.1f} s)", file=sys.stderr)
+            print(f"{label}{' ' if label else ''}epoch {row['epoch']}/{config.epochs} (prefix {prefix}): train "
+                  f"{row['train_loss']:.4f}, validation {row['validation_loss']:.4f}, validation rollout "
+                  f"{row['validation_rollout'] * 1e3:.2f} mm ({row['seconds']:.1f} s)", file=sys.stderr)
         if checkpoint:
             _save(checkpoint, {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                               "epoch": epoch + 1, "history": result.history, "config": model.config.to_dict()})
+                               "epoch": epoch + 1, "history": result.history, "config": model.config.to_dict(),
+                               "best": best})
         if on_epoch:
             on_epoch(row)
+    if best["model"] is not None:
+        model.load_state_dict(best["model"])
+    result.best_epoch = best["epoch"]
+    model.to("cpu")  # what is saved and used after training lives on the CPU
     return result

@@ -56,16 +56,41 @@ def history(seq: np.ndarray, t: int, h: int) -> np.ndarray:
 
 
 class Windows:
-    """All (push, start step) windows with `ahead` future steps, and their batching into States."""
+    """All (push, start step) windows of up to `prefix` + `ahead` steps, and their batching into States.
 
-    def __init__(self, pushes: list[StepPush], model: LearnedSimulator, ahead: int):
-        self.pushes, self.model, self.ahead = pushes, model, ahead
-        self.index = [(p, t) for p, push in enumerate(pushes) for t in range(push.steps.steps - ahead + 1)]
+    `prefix`: steps the model first rolls out on its own (without gradient) from the window's recorded
+    start, before the `ahead` steps that carry the loss (the pushforward trick): it learns from the
+    states its own rollouts reach. With `truncate`, a window starts at every step and ends with its
+    push, its prefix shortened to leave at least one loss step: the push's end, the settling step
+    after the tool stops, is trained on too. A batch of windows of several lengths is padded to the
+    longest with the last state (`lengths` and `prefixes` say which steps are real and which carry loss).
+    """
+
+    def __init__(self, pushes: list[StepPush], model: LearnedSimulator, ahead: int, truncate: bool = False,
+                 prefix: int = 0):
+        self.pushes, self.model, self.ahead, self.prefix = pushes, model, ahead, prefix
+        last = (lambda s: s) if truncate else (lambda s: s - prefix - ahead + 1)  # noqa: E731
+        self.index = [(p, t) for p, push in enumerate(pushes) for t in range(last(push.steps.steps))]
         if not self.index:
-            raise ModelInputError(f"no push has {ahead} model steps; pushes are too short for the model")
+            raise ModelInputError(f"no push has {prefix + ahead} model steps; pushes are too short for the model")
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def _left(self, w: int) -> int:
+        p, t = self.index[w]
+        return self.pushes[p].steps.steps - t
+
+    def length(self, w: int) -> int:
+        """Model steps of window `w`, its prefix included (`prefix + ahead` unless its push ends first)."""
+        return min(self.prefix + self.ahead, self._left(w))
+
+    def lengths(self, chosen) -> list[int]:
+        return [self.length(w) for w in chosen]
+
+    def prefixes(self, chosen) -> list[int]:
+        """Steps without loss at the start of each chosen window (at least one loss step is left)."""
+        return [min(self.prefix, self._left(w) - 1) for w in chosen]
 
     def phi(self, push: StepPush, override: np.ndarray | None = None) -> np.ndarray:
         info = self.model.config.material(push.material)
@@ -81,22 +106,33 @@ class Windows:
               phi_override: dict[str, np.ndarray] | None = None):
         """State at each window's start, the tool's next `ahead` positions and the true objects.
 
+        `noise`: std (m) of a random walk added to each object particle's history (GNS): zero at the
+        oldest position, growing to `noise` at the newest, so velocities are perturbed as a rollout's
+        own errors perturb them. Targets stay the true positions: the model learns to steer back.
+
         Returns:
-            state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors).
+            state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors); K is the longest
+            chosen window, shorter ones padded with their last state.
         """
         h = self.model.config.history
+        ahead = max(self.lengths(chosen))
         objs, tools, futures, targets, phis, pushes = [], [], [], [], [], []
         for w in chosen:
             p, t = self.index[w]
             push = self.pushes[p]
             s = push.steps
+            steps = np.minimum(np.arange(t + 1, t + 1 + ahead), s.steps)  # past the push's end: its last state
             objs.append(history(s.object, t, h)), tools.append(history(s.tool, t, h))
-            futures.append(s.tool[t + 1:t + 1 + self.ahead]), targets.append(s.object[t + 1:t + 1 + self.ahead])
+            futures.append(s.tool[steps]), targets.append(s.object[steps])
             phis.append(self.phi(push, None if phi_override is None else phi_override.get(push.episode)))
             pushes.append(push)
         cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=1).astype(np.float64))  # noqa: E731
         objects = cat(objs)
-        if noise > 0:
+        if noise > 0 and h > 1:
+            steps = noise / np.sqrt(h - 1) * torch.randn((h - 1, *objects.shape[1:]), generator=generator,
+                                                         dtype=objects.dtype)
+            objects = objects + torch.cat([torch.zeros_like(objects[:1]), steps.cumsum(dim=0)])
+        elif noise > 0:
             objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype)
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
                       [p.material for p in pushes], torch.from_numpy(np.stack(phis)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import spearmanr
 
+from adaptigraph.dynamics.compare import BINS
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.estimation.adapt import Adaptation, adapt
@@ -39,4 +40,15 @@ def score(adaptations: list[Adaptation]) -> dict:
     return {"objects": len(known), "abs_error_normalized": np.abs(est - true).mean(axis=0).tolist(),
             "spearman": rho, "error_before": float(before.mean()), "error_after": float(after.mean()),
             "error_reduction": float(1.0 - after.mean() / before.mean()),
-            "checked_on": sorted({a.checked_on for a in known})}
+            "checked_on": sorted({a.checked_on for a in known}),
+            "bins": _bins(true[:, 0], before, after)}
+
+
+def _bins(unit: np.ndarray, before: np.ndarray, after: np.ndarray) -> list[dict]:
+    """Errors before and after adaptation per bin of the first property's true normalized value."""
+    edges = np.linspace(0.0, 1.0, BINS + 1)
+    index = np.clip(np.searchsorted(edges, unit, side="right") - 1, 0, BINS - 1)  # outside [0, 1]: the end bins
+    return [{"low": float(edges[b]), "high": float(edges[b + 1]), "objects": int((index == b).sum()),
+             "error_before": float(before[index == b].mean()) if (index == b).any() else float("nan"),
+             "error_after": float(after[index == b].mean()) if (index == b).any() else float("nan")}
+            for b in range(BINS)]

@@ -1,5 +1,6 @@
 """The learned simulator: equivariance, batching, files, training (loss falls, NaN stops, resume)."""
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -9,7 +10,8 @@ import torch
 from adaptigraph.dynamics.config import ModelInputError, TrainConfig
 from adaptigraph.dynamics.io import ModelFileError, load_model, save_model
 from adaptigraph.dynamics.learned import LearnedSimulator, State
-from adaptigraph.dynamics.train import TrainingDiverged, k_step_loss, train
+from adaptigraph.dynamics.train import (TrainingDiverged, k_step_loss, rollout_error, rollout_prefix, train,
+                                        windows_per_batch)
 from adaptigraph.dynamics.windows import Windows
 from tests.fixtures.dynamics import synthetic_push, tiny_config
 
@@ -96,7 +98,85 @@ def test_training_lowers_the_loss_and_is_deterministic():
     b = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
     losses = [r["train_loss"] for r in a.history]
     assert losses[-1] < 0.7 * losses[0]
-    assert losses == [r["train_loss"] for r in b.history]
+    assert [r["train_loss"] for r in a.history] == [r["train_loss"] for r in b.history]
+
+
+def test_a_trained_tiny_model_rolls_out_validation_pushes_better_than_at_initialization():
+    config = TrainConfig(epochs=12, batch_size=4, learning_rate=3e-3, threads=1)
+    initial = train(tiny_config(), dataclasses.replace(config, epochs=0), PUSHES[:5], PUSHES[5:], progress=False)
+    trained = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
+    before, after = rollout_error(initial.model, PUSHES[5:]), rollout_error(trained.model, PUSHES[5:])
+    assert after < 0.7 * before
+    assert after == pytest.approx(min(r["validation_rollout"] for r in trained.history), rel=1e-9)
+
+
+def test_model_selection_keeps_the_epoch_with_the_lowest_validation_rollout_error(monkeypatch):
+    import adaptigraph.dynamics.train as module
+
+    scores, weights = iter([3.0, 1.0, 2.0, 1.5]), []
+
+    def scripted(model, pushes):  # each epoch's weights, and a made-up validation rollout error
+        weights.append(copy.deepcopy(model.state_dict()))
+        return next(scores)
+
+    monkeypatch.setattr(module, "rollout_error", scripted)
+    config = TrainConfig(epochs=4, batch_size=4, learning_rate=3e-3, threads=1)
+    result = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
+    assert result.best_epoch == 2
+    kept = result.model.state_dict()
+    assert all(torch.equal(kept[k], weights[1][k]) for k in kept)
+    assert not all(torch.equal(kept[k], weights[3][k]) for k in kept)
+
+
+def test_the_rollout_prefix_grows_over_the_curriculum_at_about_a_constant_cost_per_batch():
+    config = TrainConfig(epochs=11, rollout_prefix=6, curriculum=(0.3, 0.7), batch_size=16)
+    prefixes = [rollout_prefix(config, e) for e in range(11)]
+    assert prefixes[:4] == [0, 0, 0, 0] and prefixes[5] == 3 and prefixes[7:] == [6] * 4
+    assert prefixes == sorted(prefixes)
+    for p in prefixes:  # a no-gradient step costs about a third of a training step
+        assert abs(windows_per_batch(config, p) * (3 + p / 3) - 48) <= (3 + p / 3) / 2
+
+
+def test_a_prefix_is_rolled_out_by_the_model_before_the_loss_steps(model):
+    """The loss of a window with a 2-step prefix is the 1-step loss from the state the model's own two
+    steps reach from the recorded start (targets: the recorded positions)."""
+    windows = Windows(PUSHES, model, ahead=1, prefix=2)
+    assert windows.length(0) == 3 and len(windows) == sum(p.steps.steps - 2 for p in PUSHES)
+    cut = Windows(PUSHES, model, ahead=1, prefix=9, truncate=True)  # prefixes shortened by the push's end
+    assert cut.prefixes([0, 1, 4]) == [4, 3, 0] and cut.lengths([0, 1, 4]) == [5, 4, 1]
+    loss = k_step_loss(model, windows, [0])
+    state, futures, targets = windows.batch([0])
+    with torch.no_grad():
+        for k in range(2):
+            state = state.advanced(model.step(state, futures[k]), futures[k])
+        manual = ((model.step(state, futures[2]) - targets[2]) / model.config.normalization.velocity).pow(2).sum(-1)
+    assert float(loss) == pytest.approx(float(manual.mean()), rel=1e-6)
+    assert loss.requires_grad
+
+
+def test_a_batch_of_truncated_windows_weighs_every_real_step_once(model):
+    """Windows cut short by their push's end are padded in a batch; the padded steps carry no loss."""
+    windows = Windows(PUSHES, model, ahead=4, truncate=True)
+    short = next(w for w in range(len(windows)) if windows.length(w) == 1)
+    assert windows.length(0) == 4 and len(windows) == sum(p.steps.steps for p in PUSHES)
+    with torch.no_grad():
+        both = float(k_step_loss(model, windows, [0, short]))
+        a, b = float(k_step_loss(model, windows, [0])), float(k_step_loss(model, windows, [short]))
+    n = PUSHES[0].steps.object.shape[1]
+    assert both == pytest.approx((4 * n * a + 1 * n * b) / (5 * n), rel=1e-6)
+
+
+def test_input_noise_is_a_random_walk_from_the_oldest_position(model):
+    windows = Windows(PUSHES * 40, model, ahead=1)
+    chosen = list(range(len(windows)))
+    clean, _, _ = windows.batch(chosen)
+    noisy, _, targets = windows.batch(chosen, noise=1e-3, generator=torch.Generator().manual_seed(0))
+    again, _, _ = windows.batch(chosen, noise=1e-3, generator=torch.Generator().manual_seed(0))
+    delta = noisy.objects - clean.objects  # [h, No, 3]
+    assert torch.equal(noisy.objects, again.objects)
+    assert torch.all(delta[0] == 0)
+    assert delta[-1].std().item() == pytest.approx(1e-3, rel=0.05)
+    assert delta[1].std().item() == pytest.approx(1e-3 / np.sqrt(2), rel=0.05)
 
 
 def test_resume_from_checkpoint_matches_an_uninterrupted_run(tmp_path):

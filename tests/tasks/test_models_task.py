@@ -1,5 +1,7 @@
 """Training and evaluation flows: MLflow runs, registered versions that rebuild, caching."""
 
+import math
+
 import mlflow
 import pytest
 import torch
@@ -43,16 +45,25 @@ def test_second_training_is_a_cache_hit(trained):
     assert again["cache_hit"] is True and again["model_uri"] == trained["model_uri"]
 
 
-def test_evaluation_compares_the_paper_methods_in_a_child_run(trained):
-    result = evaluate(model=trained["model_uri"], progress=False)
+def test_evaluation_compares_the_paper_methods_over_training_seeds_in_child_runs(trained):
+    result = evaluate(model=trained["model_uri"], seeds=2, progress=False)
     assert set(result["methods"]) == {"ours_true_phi", "ours_without_adaptation", "separate_gnn"}
+    assert result["seeds"] == [5, 6]
     for metrics in result["methods"].values():
-        assert set(metrics) == {"one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd"}
-        assert all(v >= 0 for v in metrics.values())
+        assert {"one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd"} <= set(metrics)
+        assert len(metrics["per_seed"]) == 2 and all(v >= 0 for v in metrics["per_seed"])
+        assert metrics["rollout_chamfer"] == pytest.approx(sum(metrics["per_seed"]) / 2)
+    gap = result["gaps"]["separate_gnn"]
+    assert gap["seeds"] == 2 and gap["objects"] == 1  # the tiny data set holds out one object:
+    assert math.isnan(gap["low"]) and math.isnan(gap["high"])  # no interval over objects
     run = mlflow.get_run(result["run_id"])
     assert run.data.tags["mlflow.parentRunId"] == trained["run_id"]
+    assert run.data.params["seeds"] == "5,6"
+    per_seed = [mlflow.get_run(r) for r in result["per_seed_runs"]]
+    assert per_seed[0].data.tags["mlflow.parentRunId"] == trained["run_id"]
+    assert per_seed[1].data.params["model"] != trained["model_uri"]  # ours retrained at the second seed
     artifacts = {a.path for a in MlflowClient().list_artifacts(result["run_id"])}
     assert {"comparison.txt", "comparison.json"} <= artifacts
-    assert any(a.startswith("comparison-") and a.endswith(".png") for a in artifacts)
+    assert any(a.startswith("comparison-seeds-") and a.endswith(".png") for a in artifacts)
     with open(result["plot"], "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
