@@ -214,7 +214,7 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
         saved = torch.load(checkpoint, weights_only=True, map_location=device)
         model.load_state_dict(saved["model"]), optimizer.load_state_dict(saved["optimizer"])
         start_epoch, result.history, result.resumed_from = saved["epoch"], saved["history"], saved["epoch"]
-        best = saved["best"]
+        best = saved.get("best", best)  # a checkpoint without it: the resumed run's epochs compete
     for epoch in range(start_epoch, config.epochs):
         started = time.perf_counter()
         prefix = rollout_prefix(config, epoch)

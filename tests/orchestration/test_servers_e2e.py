@@ -18,7 +18,7 @@ import yaml
 from mlflow.tracking import MlflowClient
 
 ROOT = Path(__file__).parents[2]
-TINY = {"materials": ["rope"], "profile": "tiny", "training": {"variants": ["ours"]},
+TINY = {"materials": ["rope"], "profile": "tiny", "training": {"variants": ["ours"], "seeds": 2},
         "estimation": {"objects": 1, "pushes": 1, "trials": 4}}
 
 
@@ -150,13 +150,18 @@ def test_a_sweep_deployed_and_triggered_through_the_prefect_api(servers):
     parent = next(r for r in runs if r.data.tags.get("stage") == "sweep")
     children = {r.data.tags["stage"] for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id}
     assert {"train", "evaluate", "estimate"} <= children
-    train = next(r for r in runs if r.data.tags.get("stage") == "train" and r.data.tags.get("variant") == "ours")
+    train = next(r for r in runs if r.data.tags.get("stage") == "train" and r.data.tags.get("variant") == "ours"
+                 and r.data.params.get("train.seed") == "21")  # the sweep's model (22: the evaluation's second)
     assert "train_loss" in train.data.metrics and "heldout.rollout_chamfer" in train.data.metrics
     versions = client.search_model_versions("name = 'adaptigraph-rope-ours'")
     assert versions and client.get_model_version_by_alias("adaptigraph-rope-ours", "champion").version
     assert parent.data.tags["lineage.rope.s21.train.ours"] == train.info.run_id
     first = task_states(api, run["id"])
-    assert first["train_model"] == ["Completed", "Completed"] and first["generate_data"] == ["Completed"]
+    # ours and Separate GNN at seed 21 (the train stage), then both at seed 22 for the evaluation over two
+    # training seeds, which finds Separate GNN at seed 21 cached
+    assert sorted(first["train_model"]) == ["Cached"] + ["Completed"] * 4 and first["generate_data"] == ["Completed"]
+    evaluation = next(r for r in runs if r.data.tags.get("stage") == "evaluate" and "seeds" in r.data.params)
+    assert evaluation.data.params["seeds"] == "21,22" and "gap.separate_gnn.mean" in evaluation.data.metrics
 
     rerun = run_deployment(api, "estimate-stage", {"spec_file": str(spec), "refresh": ["estimate"]})
     assert rerun["state"]["type"] == "COMPLETED"
