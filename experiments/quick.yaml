@@ -3,7 +3,7 @@
 # estimated on 12 held-out ropes.
 #   adaptigraph sweep --spec experiments/quick.yaml
 name: rope-quick
-description: quick rope sweep (about 70 minutes on 2 cores projected: ours and Separate GNN at 3 training seeds)
+description: "quick rope sweep (about 70 minutes on 2 cores, projected; ours and Separate GNN at 3 training seeds)"
 materials: [rope]
 profile: quick
 seeds: [0]

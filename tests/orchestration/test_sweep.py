@@ -22,7 +22,8 @@ def spec(tmp_path_factory):
     path = tmp_path_factory.mktemp("spec") / "sweep.yaml"
     path.write_text(yaml.safe_dump({
         "name": "sweep-test", "materials": ["rope"], "profile": "tiny", "seeds": [SEED],
-        "training": {"variants": ["ours"]}, "estimation": {"objects": 1, "pushes": 1, "trials": 4}}))
+        "training": {"variants": ["ours"], "seeds": 1},  # several seeds: tests/orchestration/test_servers_e2e.py
+        "estimation": {"objects": 1, "pushes": 1, "trials": 4}}))
     return path
 
 
