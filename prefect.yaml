@@ -1,4 +1,4 @@
-# Prefect deployments of the project's flows (see README, "From the Prefect UI").
+# Prefect deployments of the project's flows (see docs/orchestration.md, "From the Prefect UI").
 # Parameters left out here are resolved inside the flow at run time, so no machine path is baked in.
 name: adaptigraph
 prefect-version: 3.9.4

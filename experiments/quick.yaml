@@ -1,4 +1,4 @@
-# The README's quick sweep: rope data at the quick profile, the model and its Separate-GNN baseline
+# The quick sweep: rope data at the quick profile, the model and its Separate-GNN baseline
 # trained side by side at 3 training seeds, the held-out comparison pooled over them, and stiffness
 # estimated on 12 held-out ropes.
 #   adaptigraph sweep --spec experiments/quick.yaml
