@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 from pathlib import Path
 
+from adaptigraph.files import atomic_path
 from registry.schema import Registry, RegistryError
 
 
@@ -54,10 +54,8 @@ def promote_effect(source: str | Path, target: str | Path, material: str, effect
     import yaml as pyyaml
 
     Registry.model_validate(pyyaml.safe_load(text))  # never write a registry that does not load
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, target)
+    with atomic_path(target) as tmp:
+        tmp.write_text(text)
     return target
 
 
@@ -65,8 +63,6 @@ def ensure_project_copy(shipped: Path, home: Path) -> Path:
     """The project registry, copied from the shipped one the first time it is needed."""
     path = project_registry(home)
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        shutil.copyfile(shipped, tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            shutil.copyfile(shipped, tmp)
     return path

@@ -180,8 +180,8 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
 
         raise RegistryError(f"{measurements['path']}: measurements of {file_material!r}, not {material.name!r}")
     _check_tool(material, episodes, measurements["path"])
-    null_probe_ = probe_from_dict(json.loads(Path(null["path"]).read_text()))
-    result = diagnose(material, episodes, null_probe_, ProbeConfig(**probe_config, workers=workers))
+    null_result = probe_from_dict(json.loads(Path(null["path"]).read_text()))
+    result = diagnose(material, episodes, null_result, ProbeConfig(**probe_config, workers=workers))
     name = Path(measurements["path"]).name
     experiment, parent = run_place(tracking, parent_run_id)
     with mlflow.start_run(experiment_id=experiment, run_name=f"diagnose {name}",

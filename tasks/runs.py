@@ -6,6 +6,8 @@ import math
 import os
 from pathlib import Path
 
+from adaptigraph.files import atomic_path
+
 
 class RunLookupError(ValueError):
     """A run id that the tracking server does not know; one line."""
@@ -84,8 +86,7 @@ def plot_comparison(result: dict, path: Path) -> Path:
     a, b = result["runs"]
     ax.set_title(f"A {a['id'][:8]} ({a['name']})  vs  B {b['id'][:8]} ({b['name']})", fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
-    fig.savefig(tmp, dpi=100)
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
-    os.replace(tmp, path)
     return path

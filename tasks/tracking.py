@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import mlflow
 from mlflow.tracking import MlflowClient
 
+from adaptigraph.files import atomic_path
 from adaptigraph.settings import project_home
 
 EXPERIMENT = "adaptigraph"
@@ -67,9 +69,8 @@ def results_file(name: str) -> Path:
 
 def write_json(obj, path: Path) -> Path:
     """Write `obj` as JSON atomically (temporary file, then rename)."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=float))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=float))
     return path
 
 
@@ -90,26 +91,51 @@ class ModelReferenceError(ValueError):
     """A model reference that resolves to nothing; one line."""
 
 
+@dataclass(frozen=True)
+class RegistryRef:
+    """`models:/NAME/VERSION` or `models:/NAME@ALIAS`, parsed: exactly one of version and alias is set."""
+
+    name: str
+    version: str | None = None
+    alias: str | None = None
+
+
+def parse_registry_ref(ref: str) -> RegistryRef | None:
+    """The parts of a `models:/` reference; None for anything else (a path, `runs:/...`).
+
+    Raises:
+        ModelReferenceError: a `models:/` reference without a name and a version or alias.
+    """
+    if not ref.startswith("models:/"):
+        return None
+    body = ref.removeprefix("models:/")
+    if "@" in body:
+        name, alias = body.split("@", 1)
+        parsed = RegistryRef(name, alias=alias)
+    else:
+        name, _, number = body.rpartition("/")
+        parsed = RegistryRef(name, version=number)
+    if not parsed.name or not (parsed.version or parsed.alias):
+        raise ModelReferenceError(f"model {ref!r}: expected models:/NAME/VERSION or models:/NAME@ALIAS")
+    return parsed
+
+
 def resolve_model(ref: str) -> Path:
     """A local model file for `ref`: a path, `models:/NAME/VERSION`, `models:/NAME@ALIAS` or `runs:/ID/PATH`."""
     if not ref.startswith(("models:/", "runs:/")):
         if not Path(ref).is_file():
             raise ModelReferenceError(f"model {ref!r}: no such file (give a path or a models:/ URI)")
         return Path(ref)
+    parsed = parse_registry_ref(ref)
     mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])
     client = MlflowClient()
     try:
-        if ref.startswith("models:/"):
-            body = ref.removeprefix("models:/")
-            if "@" in body:
-                name, alias = body.split("@", 1)
-                version = client.get_model_version_by_alias(name, alias)
-            else:
-                name, _, number = body.rpartition("/")
-                version = client.get_model_version(name, number)
-            source = version.source
-        else:
+        if parsed is None:
             source = ref
+        elif parsed.alias:
+            source = client.get_model_version_by_alias(parsed.name, parsed.alias).source
+        else:
+            source = client.get_model_version(parsed.name, parsed.version).source
         folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=source))
     except Exception as exc:  # noqa: BLE001 - MLflow raises many types for "not there"
         raise ModelReferenceError(f"model {ref!r}: cannot be resolved ({str(exc).splitlines()[0][:200]})") from None
@@ -126,11 +152,11 @@ def model_ok(ref: dict) -> bool:
     (no artifact download); otherwise the model must resolve through MLflow.
     """
     uri = ref["model_uri"]
-    if ref.get("path") and Path(ref["path"]).is_file() and uri.startswith("models:/") and "@" not in uri:
-        name, _, number = uri.removeprefix("models:/").rpartition("/")
+    parsed = parse_registry_ref(uri)
+    if ref.get("path") and Path(ref["path"]).is_file() and parsed is not None and parsed.version:
         mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])
         try:
-            MlflowClient().get_model_version(name, number)
+            MlflowClient().get_model_version(parsed.name, parsed.version)
         except Exception:  # noqa: BLE001 - gone (deleted) or unreachable: a fresh training is the safe answer
             return False
         return True
@@ -143,11 +169,11 @@ def model_ok(ref: dict) -> bool:
 
 def pinned_model(ref: str) -> str:
     """`models:/NAME@ALIAS` -> `models:/NAME/VERSION` (what the alias points at now); others unchanged."""
-    if not ref.startswith("models:/") or "@" not in ref:
+    parsed = parse_registry_ref(ref)
+    if parsed is None or not parsed.alias:
         return ref
-    name, alias = ref.removeprefix("models:/").split("@", 1)
     try:
-        version = MlflowClient().get_model_version_by_alias(name, alias).version
+        version = MlflowClient().get_model_version_by_alias(parsed.name, parsed.alias).version
     except Exception as exc:  # noqa: BLE001
         raise ModelReferenceError(f"model {ref!r}: cannot be resolved ({str(exc).splitlines()[0][:200]})") from None
-    return f"models:/{name}/{version}"
+    return f"models:/{parsed.name}/{version}"

@@ -21,6 +21,7 @@ from adaptigraph.dynamics.windows import StepPush, Windows
 from adaptigraph.episodes import Episode
 from adaptigraph.estimation.adapt import adapt
 from adaptigraph.estimation.search import SearchConfig
+from adaptigraph.files import atomic_path
 from adaptigraph.metrics import chamfer, emd, mse
 
 BATCH = 256
@@ -179,9 +180,8 @@ def save_comparison(comparison: Comparison, path) -> None:
     arrays = {f"residuals.{k}": getattr(comparison.residuals, k) for k in Residuals.__dataclass_fields__}
     for name, parts in (("rollouts", comparison.rollouts), ("measured", comparison.measured), ("tools", comparison.tools)):
         arrays[name] = np.concatenate([np.asarray(a, np.float64).reshape(-1) for a in parts])
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.npz")
-    np.savez_compressed(tmp, meta=np.array(json.dumps(meta, default=float)), **arrays)
-    os.replace(tmp, path)
+    with atomic_path(path, ".npz") as tmp:
+        np.savez_compressed(tmp, meta=np.array(json.dumps(meta, default=float)), **arrays)
 
 
 def load_comparison(path) -> Comparison:

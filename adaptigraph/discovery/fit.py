@@ -6,6 +6,8 @@ shared by every object. Costs are each object's mean replay error on its fit pus
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from adaptigraph.discovery.replay_errors import ReplayErrors
@@ -14,14 +16,20 @@ from registry.schema import from_unit
 
 PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined to 1/16 of a grid step
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
-REFIT_POLISH = 1  # then a step of 1/8 one side, towards the better nearest neighbour tried: a rope's replay
-# cost is a notch in its stiffness (0.15 mm at the truth, 1.5 mm 0.015 (normalized) off, 2 mm 0.02 off), and
-# on the quarter step's lattice damping 14.3 cost more than 11 for a true 18.1
-BRACKET_MOVES = 6  # times a candidate's bracket of three values may move towards a better end, one new
-# value a move (a damping of 18.1 was fitted from the coarse best at its default 1: five steps of the grid;
-# three moves stopped at 12.5)
-VALUE_HALVINGS = 2  # then the value is refined by steps of 1/2 and 1/4 of the grid's (one side each): the cost
-# can be sharper than a parabola (a tilt of 0.315 costs 2.5 mm, 0.35 at the range's end 4.9 mm, 0.3 4.4 mm)
+REFIT_POLISH = 1  # then a step of 1/8 towards the better neighbour: a rope's replay cost is a narrow notch in
+# its stiffness, finer than the quarter step (bench_discovery.py)
+BRACKET_MOVES = 6  # times a candidate's bracket may move towards a better end, one new value a move: a large
+# effect can lie several grid steps from the coarse best (bench_discovery.py)
+VALUE_HALVINGS = 2  # then the value is refined by 1/2 and 1/4 of the grid step (one side each): the cost can be
+# sharper than a parabola near the truth
+
+
+class LocalFit(NamedTuple):
+    """One effect value's refit: the mean fit cost, the [pushes] replay errors at each object's φ, [E, P] φ."""
+
+    cost: float
+    errors: np.ndarray
+    phi: np.ndarray
 
 
 def parabola_vertex(values: np.ndarray, costs: np.ndarray) -> float:
@@ -142,11 +150,10 @@ class PhysicsFit:
         return phi, replays
 
     def local_fits(self, start: np.ndarray, name: str | None, values: list,
-                   known: list | None = None) -> list[tuple[float, np.ndarray, np.ndarray]]:
+                   known: list | None = None) -> list[LocalFit]:
         """Per value of effect `name` (None: every effect at its default): φ per object from `start` by
         pattern search (a grid step either side, halved `REFIT_HALVINGS` - 1 times, then `REFIT_POLISH`
-        halvings one side), all values in the same batches: (mean fit cost, [pushes] errors at each
-        object's φ, [E, P] φ).
+        halvings one side), all values in the same batches.
 
         Args:
             known: per value its [pushes] errors at `start` when already replayed (None where not).
@@ -161,7 +168,7 @@ class PhysicsFit:
         phis, errs = [start.copy() for _ in values], [err.copy() for err in known]
         costs = [self.per_object(err) for err in errs]
         self.pattern_search(phis, effects, costs, errs, self.step, REFIT_HALVINGS, REFIT_POLISH)
-        return [(float(err[self.fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
+        return [LocalFit(float(err[self.fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
 
     def profile_search(self, name: str, values: np.ndarray, coarse: np.ndarray, phi: np.ndarray,
                        coarse_errors: list[np.ndarray] | None = None):
@@ -179,7 +186,7 @@ class PhysicsFit:
         # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
         # steps of 3.3 made the step 1, and a bracket moving 2 steps stopped short of a large damping)
         spacing = float(np.diff(values).max())
-        tried: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
+        tried: dict[float, LocalFit] = {}
 
         def same(a: float, b: float) -> bool:  # (17.7 - 3.3 is not 14.3 in floats)
             return abs(a - b) <= 1e-9 * spacing
@@ -195,23 +202,23 @@ class PhysicsFit:
         centre = float(values[int(np.argmin(coarse))])
         for moves in range(1 + BRACKET_MOVES):
             if centre in tried:
-                fit((centre - spacing, centre, centre + spacing), tried[centre][2])
+                fit((centre - spacing, centre, centre + spacing), tried[centre].phi)
             else:  # the first bracket, from the base's φ: the coarse grid replayed it there
                 fit((centre - spacing, centre, centre + spacing), phi,
                     list(zip(map(float, values), coarse_errors)) if coarse_errors is not None else None)
             near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
-            best = min(near, key=lambda v: tried[v][0])
+            best = min(near, key=lambda v: tried[v].cost)
             if best == centre or best in (lo, hi) or moves == BRACKET_MOVES:
                 break  # (the last centre keeps its whole bracket, for the parabola)
             centre = best
         near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
         if len(near) == 3:
-            fit([parabola_vertex(np.array(near), np.array([tried[v][0] for v in near]))], tried[centre][2])
+            fit([parabola_vertex(np.array(near), np.array([tried[v].cost for v in near]))], tried[centre].phi)
         for r in range(VALUE_HALVINGS):
-            best = min(tried, key=lambda v: tried[v][0])
+            best = min(tried, key=lambda v: tried[v].cost)
             below, above = [v for v in tried if v < best], [v for v in tried if v > best]
             # towards the better of its nearest neighbours tried: a parabola's or a V's minimum lies there
-            down = not above or bool(below and tried[max(below)][0] < tried[min(above)][0])
-            fit([best + (-1.0 if down else 1.0) * spacing / 2 ** (r + 1)], tried[best][2])  # from its φ
-        best = min(tried, key=lambda v: tried[v][0])
-        return best, self.complete(tried[best][2], {name: best}, tried[best][1])
+            down = not above or bool(below and tried[max(below)].cost < tried[min(above)].cost)
+            fit([best + (-1.0 if down else 1.0) * spacing / 2 ** (r + 1)], tried[best].phi)  # from its φ
+        best = min(tried, key=lambda v: tried[v].cost)
+        return best, self.complete(tried[best].phi, {name: best}, tried[best].errors)

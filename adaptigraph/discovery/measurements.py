@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from adaptigraph.episodes import EpisodeWriter
+from adaptigraph.files import atomic_path
 from registry import Material, Profile, RegistryError
 
 
@@ -71,7 +71,6 @@ def write_measurements(material: Material, effects: dict[str, float], episodes: 
             writer.write(dataclasses.replace(episode, properties=None, effects=None, seed=None, extra={}))
             bar.update()
     target = truth_path(out)
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(truth, indent=1, sort_keys=True))
-    os.replace(tmp, target)
+    with atomic_path(target) as tmp:
+        tmp.write_text(json.dumps(truth, indent=1, sort_keys=True))
     return out, target

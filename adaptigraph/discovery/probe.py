@@ -23,8 +23,8 @@ from adaptigraph.episodes import Episode
 from registry import Material
 
 MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
-PROFILED = 3  # candidates given the profile search, those whose coarse grid lowers the fit cost most: every
-# one rope can be answered with (a hidden tilt of 0.105 lowered no coarse cost at the base's φ and was missed)
+PROFILED = 3  # candidates given the profile search (those whose coarse grid lowers the fit cost most): a small
+# effect may lower no coarse cost at the base's φ, so the best one alone is not enough (bench_discovery.py)
 
 
 @dataclass(frozen=True)
@@ -127,19 +127,19 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     # base: φ per object, every effect at its default
     fit.say(f"base: {', '.join(p for p, _ in props)} on {len(episodes)} object(s)")
     phi, grid_replays = fit.fit_properties(np.full((len(episodes), len(props)), 0.5))
-    offsets_ = np.concatenate([[0], np.cumsum([len(e.pushes) for e in episodes])])
+    push_start = np.concatenate([[0], np.cumsum([len(e.pushes) for e in episodes])])
     signatures = {}
     for d, (prop, _) in enumerate(props):
         finals_grid = grid_replays[d]
         # the property's signature: the outcome's change per unit φ around each object's fit
         upper = np.clip(np.searchsorted(grid, phi[:, d]), 1, len(grid) - 1)
         sig = [(finals_grid[upper[e]][k] - finals_grid[upper[e] - 1][k]).ravel() / step
-               for e in range(len(episodes)) for k in range(offsets_[e], offsets_[e + 1]) if fit_mask[k]]
+               for e in range(len(episodes)) for k in range(push_start[e], push_start[e + 1]) if fit_mask[k]]
         signatures[prop] = _unit(np.concatenate(sig))
 
     # the base refined by the same search the candidates' refits use, so that a candidate's gain is its
     # effect's and not a better φ search's
-    (_, _, phi), = fit.local_fits(phi, None, [None])
+    phi = fit.local_fits(phi, None, [None])[0].phi
     _, (base,) = fit.run([[fit.params(p) for p in phi]], every=True)
 
     results = []

@@ -5,13 +5,13 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
 from pathlib import Path
 
 import numpy as np
 
 from adaptigraph.discovery.atlas import Group
 from adaptigraph.discovery.compare import Comparison
+from adaptigraph.files import atomic_path
 
 STYLE = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;color:#222}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}
@@ -40,11 +40,9 @@ def _table(header: list[str], rows: list[list], flags: list[bool] | None = None)
 
 def _write(path: str | Path, title: str, body: str) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(f"<!doctype html><html><head><meta charset=utf-8><title>{html.escape(title)}</title>"
-                   f"<style>{STYLE}</style></head><body><h1>{html.escape(title)}</h1>{body}</body></html>")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(f"<!doctype html><html><head><meta charset=utf-8><title>{html.escape(title)}</title>"
+                       f"<style>{STYLE}</style></head><body><h1>{html.escape(title)}</h1>{body}</body></html>")
     return path
 
 

@@ -64,16 +64,15 @@ class ModelConfig:
     use_properties: bool = True  # normalized φ on object nodes (the paper's φ)
     history: int = 3  # h: positions of the last h steps enter the features (paper: 3)
     hidden: int = 48  # latent width; 150 in the paper; 48 keeps 6 steps as cheap as 3 at 64 on 2 cores
-    propagation_steps: int = 6  # L message-passing steps; a stiff rope moves as a whole, so its 25-30 cm must
-    # lie within L hops of <= 5 cm; with the paper's L = 3, stiff ropes' rollouts were the worst (measured)
+    propagation_steps: int = 6  # L message-passing steps: a stiff rope moves as a whole, so its 25-30 cm should
+    # lie within L hops of <= 5 cm (the paper's L = 3 gave the stiff quartile the worst rollouts)
     mlp_layers: int = 2  # hidden layers per MLP (GNS: 2)
     layer_norm: bool = True  # LayerNorm after encoder and processor MLPs: stabler long rollouts
-    global_context: bool = True  # a per-graph mean of the latents is fed back to every vertex at every step:
-    # stiff ropes move as one piece; without it the stiff quartile's rollouts were the worst (measured)
-    rigid_motion: bool = True  # each object's step is a planar rigid motion of the whole object (a
-    # translation in the table plane and a turn about its centroid, decoded from the graph's mean
-    # latent) plus a per-particle deformation: a stiff rope moves almost rigidly. Measured at quick (20
-    # epochs, 40 test ropes): stiffness rank correlation of the estimates 0.86 with it, 0.79 without
+    global_context: bool = True  # a per-graph mean of the latents fed back to every vertex at every step: one hop
+    # to the whole object, which a stiff rope needs to move as one piece
+    rigid_motion: bool = True  # each object's step is a planar rigid motion of the whole object (a translation
+    # in the table plane and a turn about its centroid, from the graph's mean latent) plus a per-particle
+    # deformation: a stiff rope moves almost rigidly (it also ranks estimated stiffness better, bench_estimate.py)
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)
 
@@ -125,6 +124,9 @@ class TrainConfig:
     epochs: int = 20  # passes over the training windows; the paper's 100k iterations are a GPU budget
     noise: float = 6e-4  # m, std of the random walk on input histories at the newest position (GNS):
     # robustness to the model's own errors
+    rigid_noise: float = 0.0  # m, RMS displacement of a random walk of each object as a whole on its input
+    # history (per-particle noise averages out over an object, a rollout's drift does not); off for rope:
+    # 1 mm made the stiffest quartile's rollouts worse (bench/README.md)
     validation_fraction: float = 0.1  # of episodes, split by object, never by frame
     test_fraction: float = 0.2  # held-out objects (200 of the paper profile's 1000)
     split_seed: int = 0  # permutation of episodes into train/validation/test

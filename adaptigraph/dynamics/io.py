@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import torch
 
 from adaptigraph.dynamics.config import ModelConfig
 from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.files import atomic_path
 
 FORMAT = "adaptigraph-model"
 VERSION = 1
@@ -21,14 +21,10 @@ class ModelFileError(ValueError):
 def save_model(model: LearnedSimulator, path: str | Path, extra: dict | None = None) -> Path:
     """Write atomically (temporary file, then rename). `extra` holds JSON-able provenance."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     payload = {"format": FORMAT, "version": VERSION, "config": model.config.to_dict(),
                "state_dict": model.state_dict(), "extra": extra or {}}
-    try:
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -60,7 +60,7 @@ def aggregate(results: list[dict], seeds: list[int]) -> dict:
     """Pool `compare` results of the same test objects at several training seeds.
 
     Returns:
-        {seeds, property, methods: {name: {metric: mean over seeds, metric_seed_std, per_seed: [...],
+        {seeds, property, methods: {name: {metric: mean over seeds, metric_seed_std (None for one seed), per_seed: [...],
         bins: per property bin the mean over seeds}}, gaps_vs_ours_true_phi: {name: pooled_gap}}
     """
     if len(results) != len(seeds) or not results:
@@ -73,7 +73,7 @@ def aggregate(results: list[dict], seeds: list[int]) -> dict:
         for metric in METRICS:
             values = np.array([s[metric] for s in summaries], float)
             out[metric] = float(np.mean(values))
-            out[f"{metric}_seed_std"] = float(np.std(values, ddof=1)) if len(values) > 1 else float("nan")
+            out[f"{metric}_seed_std"] = float(np.std(values, ddof=1)) if len(values) > 1 else None  # one seed: none
         out["per_seed"] = [float(s[METRIC]) for s in summaries]
         bins = [r["methods"][name]["bins"] for r in results]
         out["bins"] = [{"low": bins[0][i]["low"], "high": bins[0][i]["high"], "pushes": bins[0][i]["pushes"],
@@ -94,7 +94,8 @@ def table(pooled: dict) -> str:
              f"{'method':26s} {'one-step MSE':>16s} {'rollout MSE':>16s} {'Chamfer':>16s} {'EMD':>14s}",
              f"{'':26s} {'(mm^2)':>16s} {'(mm^2)':>16s} {'(mm)':>16s} {'(mm)':>14s}"]
     for name, m in pooled["methods"].items():
-        cell = lambda k, s: f"{m[k] * s:7.3f} ± {m[f'{k}_seed_std'] * s:6.3f}"  # noqa: E731
+        spread = lambda k, s: "     —" if m[f"{k}_seed_std"] is None else f"{m[f'{k}_seed_std'] * s:6.3f}"  # noqa: E731
+        cell = lambda k, s: f"{m[k] * s:7.3f} ± {spread(k, s)}"  # noqa: E731
         lines.append(f"{name:26s} {cell('one_step_mse', 1e6):>16s} {cell('rollout_mse', 1e6):>16s} "
                      f"{cell('rollout_chamfer', 1e3):>16s} {cell('rollout_emd', 1e3):>14s}")
     for name, g in pooled["gaps_vs_ours_true_phi"].items():
@@ -118,7 +119,7 @@ def plot(pooled: dict, path: str) -> None:
     names = list(pooled["methods"])
     for i, n in enumerate(names):
         m = pooled["methods"][n]
-        left.bar(i, m[METRIC] * 1e3, yerr=np.nan_to_num(m[f"{METRIC}_seed_std"]) * 1e3, capsize=4, color="tab:blue")
+        left.bar(i, m[METRIC] * 1e3, yerr=(m[f"{METRIC}_seed_std"] or 0.0) * 1e3, capsize=4, color="tab:blue")
         left.plot([i] * len(m["per_seed"]), np.array(m["per_seed"]) * 1e3, "k.", zorder=3)
     left.set_xticks(range(len(names)), [n.replace("_", "\n") for n in names], fontsize=8)
     left.set_ylabel("rollout Chamfer at push end (mm)")

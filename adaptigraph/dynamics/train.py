@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -19,6 +18,7 @@ from adaptigraph.dynamics.device import pick_device
 from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
 from adaptigraph.dynamics.network import initialize
 from adaptigraph.dynamics.windows import StepPush, Windows
+from adaptigraph.files import atomic_path
 from adaptigraph.metrics import chamfer
 
 STAT_WINDOWS = 512  # windows sampled to estimate the normalization statistics
@@ -109,12 +109,12 @@ def warm_start(model: LearnedSimulator, base: LearnedSimulator) -> None:
 
 
 def k_step_loss(model: LearnedSimulator, windows: Windows, chosen, noise: float = 0.0,
-                generator: torch.Generator | None = None) -> torch.Tensor:
+                generator: torch.Generator | None = None, rigid_noise: float = 0.0) -> torch.Tensor:
     """Mean over the loss steps of the chosen windows of the squared position error of every object
     particle, in units of the displacement scale. Each window's prefix steps are rolled out first (as
     far as every window of the batch has one, without gradient) and carry no loss; nor do padded steps
     past a push's end."""
-    state, futures, targets = windows.batch(chosen, noise, generator)
+    state, futures, targets = windows.batch(chosen, noise, generator, rigid_noise=rigid_noise)
     device = model.device
     state, futures, targets = state.to(device), futures.to(device), targets.to(device)
     scale = model.config.normalization.velocity
@@ -176,9 +176,8 @@ def windows_per_batch(config: TrainConfig, prefix: int) -> int:
 
 
 def _save(path: Path, payload: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
 def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[StepPush],
@@ -227,7 +226,8 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
         for b in range(per_epoch):
             for group in optimizer.param_groups:
                 group["lr"] = config.learning_rate * gamma ** (epoch * per_epoch + b)
-            loss = k_step_loss(model, train_w, order[b * size:(b + 1) * size], config.noise, noise_gen)
+            loss = k_step_loss(model, train_w, order[b * size:(b + 1) * size], config.noise, noise_gen,
+                               config.rigid_noise)
             if not torch.isfinite(loss):
                 raise TrainingDiverged(f"loss is {float(loss)} at epoch {epoch + 1}, batch {b + 1}; "
                                        f"the checkpoint keeps epoch {epoch}")

@@ -103,12 +103,15 @@ class Windows:
         return self.model.phi_slots(push.material, unit)
 
     def batch(self, chosen, noise: float = 0.0, generator: torch.Generator | None = None,
-              phi_override: dict[str, np.ndarray] | None = None):
+              phi_override: dict[str, np.ndarray] | None = None, rigid_noise: float = 0.0):
         """State at each window's start, the tool's next `ahead` positions and the true objects.
 
         `noise`: std (m) of a random walk added to each object particle's history (GNS): zero at the
         oldest position, growing to `noise` at the newest, so velocities are perturbed as a rollout's
-        own errors perturb them. Targets stay the true positions: the model learns to steer back.
+        own errors perturb them. `rigid_noise`: likewise a random walk of each object as a whole (a
+        planar translation and a turn about its centroid, each of RMS displacement `rigid_noise` m at
+        the newest position); per-particle noise averages out over an object, a rollout's own errors
+        do not. Targets stay the true positions: the model learns to steer back.
 
         Returns:
             state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors); K is the longest
@@ -134,9 +137,36 @@ class Windows:
             objects = objects + torch.cat([torch.zeros_like(objects[:1]), steps.cumsum(dim=0)])
         elif noise > 0:
             objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype)
+        if rigid_noise > 0 and h > 1:
+            objects = rigid_walk(objects, [o.shape[1] for o in objs], rigid_noise, generator)
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
                       [p.material for p in pushes], torch.from_numpy(np.stack(phis)))
         return state, cat(futures), cat(targets)
+
+
+def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+    """Histories [h, No, 3] of objects (`counts` particles each) moved as rigid bodies along a random
+    walk: each older-to-newer step adds a planar translation of std scale/(2√(h-1)) per axis and a
+    turn about the object's centroid whose arc at the radius of gyration has std scale/√(2(h-1)), so
+    the newest position is displaced by `scale` m RMS, half the variance from each; the oldest is
+    unchanged. Distances within an object are preserved exactly."""
+    h, graphs = objects.shape[0], len(counts)
+    per_step = torch.tensor([0.5, 0.5, 0.5 ** 0.5], dtype=objects.dtype) * scale / np.sqrt(h - 1)
+    draws = torch.randn((h - 1, graphs, 3), generator=generator, dtype=objects.dtype).cumsum(dim=0) * per_step
+    draws = torch.cat([torch.zeros_like(draws[:1]), draws])  # [h, G, 3]: dx, dy and the turn's arc length
+    graph_of = torch.repeat_interleave(torch.arange(graphs), torch.tensor(counts))
+    sizes = torch.tensor(counts, dtype=objects.dtype).clamp_min(1.0)
+    centroid = torch.zeros(h, graphs, 3, dtype=objects.dtype).index_add_(1, graph_of, objects) / sizes[:, None]
+    arm = objects - centroid[:, graph_of]
+    gyration = torch.zeros(graphs, dtype=objects.dtype).index_add_(0, graph_of, arm[-1, :, :2].pow(2).sum(-1))
+    gyration = (gyration / sizes).sqrt().clamp_min(1e-6)
+    angle = (draws[..., 2] / gyration)[:, graph_of]  # [h, No]
+    cos, sin = angle.cos(), angle.sin()
+    moved = objects.clone()
+    moved[..., 0] = centroid[:, graph_of, 0] + cos * arm[..., 0] - sin * arm[..., 1] + draws[:, graph_of, 0]
+    moved[..., 1] = centroid[:, graph_of, 1] + sin * arm[..., 0] + cos * arm[..., 1] + draws[:, graph_of, 1]
+    return moved
 
 
 def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: list[str],

@@ -179,6 +179,22 @@ def test_input_noise_is_a_random_walk_from_the_oldest_position(model):
     assert delta[1].std().item() == pytest.approx(1e-3 / np.sqrt(2), rel=0.05)
 
 
+
+def test_rigid_input_noise_moves_each_object_as_a_whole(model):
+    windows = Windows(PUSHES * 80, model, ahead=1)
+    chosen = list(range(len(windows)))
+    clean, _, _ = windows.batch(chosen)
+    noisy, _, _ = windows.batch(chosen, rigid_noise=1e-3, generator=torch.Generator().manual_seed(0))
+    delta = noisy.objects - clean.objects
+    assert torch.all(delta[0] == 0) and torch.all(delta[..., 2] == 0)  # the oldest position, the height: untouched
+    assert delta[-1, :, :2].pow(2).sum(-1).mean().sqrt().item() == pytest.approx(1e-3, rel=0.05)
+    n = clean.object_counts[0]
+    for g in range(3):  # within an object, every distance is kept: a rigid motion, not a deformation
+        block = slice(g * n, (g + 1) * n)
+        for k in range(clean.objects.shape[0]):
+            assert torch.allclose(torch.cdist(noisy.objects[k, block], noisy.objects[k, block]),
+                                  torch.cdist(clean.objects[k, block], clean.objects[k, block]), atol=1e-12)
+        assert delta[-1, block].abs().max() > 0  # ... and the object did move
 def test_resume_from_checkpoint_matches_an_uninterrupted_run(tmp_path):
     full = TrainConfig(epochs=4, batch_size=4, threads=1)
     ck = tmp_path / "ck.pt"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from adaptigraph.dynamics.seeds import aggregate, pooled_gap, t_interval
+from adaptigraph.dynamics.seeds import aggregate, pooled_gap, t_interval, table
 
 T_975_2 = 4.302652729911275  # Student t, 97.5% quantile, 2 degrees of freedom (tables)
 
@@ -62,3 +62,7 @@ def test_aggregate_reports_the_spread_of_each_method_over_seeds():
     assert pooled["methods"]["separate_gnn"]["bins"][0]["rollout_chamfer"] == pytest.approx(4.0)
     gap = pooled["gaps_vs_ours_true_phi"]["separate_gnn"]
     assert gap["mean"] == pytest.approx(2.0) and gap["seeds"] == 3 and gap["low"] == pytest.approx(2.0)
+
+    one = aggregate([result(1.0)], [0])  # one seed has no spread: None, not NaN (NaN != NaN breaks reruns' equality)
+    assert one["methods"]["ours_true_phi"]["rollout_chamfer_seed_std"] is None
+    assert "—" in table(one) and one == aggregate([result(1.0)], [0])

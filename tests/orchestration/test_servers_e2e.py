@@ -181,6 +181,7 @@ def test_a_sweep_on_a_dask_local_cluster(servers):
             Client(cluster) as client:
         spec = servers["folder"] / "dask.yaml"
         spec.write_text(yaml.safe_dump({"name": "e2e-dask", "seeds": [22], **TINY,
+                                        "training": {**TINY["training"], "seeds": 1},  # pooling: the test above
                                         "cluster": {"scheduler": cluster.scheduler_address, "workers": 1}}))
         with get_task_stream(client) as stream:
             result = cli([sys.executable, "-m", "adaptigraph.cli", "sweep", "--spec", str(spec), "--json"], env)

@@ -22,7 +22,7 @@ def spec(tmp_path_factory):
     path = tmp_path_factory.mktemp("spec") / "sweep.yaml"
     path.write_text(yaml.safe_dump({
         "name": "sweep-test", "materials": ["rope"], "profile": "tiny", "seeds": [SEED],
-        "training": {"variants": ["ours"], "seeds": 2},
+        "training": {"variants": ["ours"], "seeds": 1},  # one seed; test_servers_e2e pools two
         "estimation": {"objects": 1, "pushes": 1, "trials": 4}}))
     return path
 
