@@ -41,7 +41,7 @@ def main() -> None:
     from registry import DEFAULT_PATH, get_material
     from tasks.models import train_model
 
-    from flows.models import describe_model
+    from tasks.models import describe_model
 
     material = get_material(describe_model(args.model)["datasets"][0]["material"])
     effects = parse_effect(args.effect, material)

@@ -10,7 +10,7 @@ from pathlib import Path
 from prefect import flow
 
 from adaptigraph.hashing import file_sha256
-from flows.models import describe_model, training_settings, warm_start_ref
+from flows.models import training_settings, warm_start_ref
 from tasks.discovery import (
     NULL_PROBE_OBJECTS,
     NULL_PROBE_SEED,
@@ -20,6 +20,7 @@ from tasks.discovery import (
     null_probe,
 )
 from tasks.estimation import search_settings
+from tasks.models import describe_model
 from tasks.tracking import pinned_model, resolve_model
 
 NULL_OBJECTS = 8  # in-distribution test objects the model's null is measured on
@@ -51,24 +52,6 @@ def probe_settings() -> dict:
     return settings
 
 
-def null_material(material, episodes):
-    """The material as the physics null simulates it: pushed as fast as the measurements, push by push
-    (for each push index the median speed over the objects, to 1 mm/s), so that a protocol of slow and
-    fast pushes is mirrored. Speed decides what the data can tell apart (a rope's slide after the stick
-    stops shows friction only when fast; drag grows with speed and Coulomb friction does not)."""
-    import numpy as np
-
-    from sim.replay import tool_motion
-
-    default = material.interaction.push_speed(0)
-    per_index = [[tool_motion(e.pushes[k])[2] for e in episodes if k < len(e.pushes)]
-                 for k in range(max(len(e.pushes) for e in episodes))]
-    speeds = tuple(round(float(np.median([v for v in s if v > 0] or [default])), 3) for s in per_index)
-    if len(set(speeds)) == 1:
-        speeds = speeds[:1]  # one speed for every push: the registry's form, and `material` itself when equal
-    return material.pushed_at(speeds)
-
-
 @flow(name="compare")
 def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
             parent_run_id: str | None = None, tracking: dict | None = None,
@@ -94,6 +77,7 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
              workers: int | None = None, null_objects: int = NULL_PROBE_OBJECTS,
              parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
     """Compare, then rank the material's declared effects by how much of the mismatch each explains."""
+    from adaptigraph.discovery.measurements import null_material
     from adaptigraph.episodes import EpisodeReader
     from registry import get_material
 
@@ -145,6 +129,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
     """
     from mlflow.tracking import MlflowClient
 
+    from adaptigraph.discovery.report import before_after_plot
     from flows.common import cached_call
     from flows.generate import generate
     from flows.models import dataset_ref
@@ -195,7 +180,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             client.log_metric(parent_id, "after.rollout_chamfer", after["summary"]["rollout_chamfer"])
             client.log_metric(parent_id, "error_fall", fall)
             plot = results_file(f"discover-{parent_id[:12]}.png")
-            _before_after_plot(before, after, found["answer"], plot)
+            before_after_plot(before, after, found["answer"], plot)
             client.log_artifact(parent_id, str(plot))
             out.update({"added": added, "known": known, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
                         "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"],
@@ -209,26 +194,3 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
     finally:
         client.set_terminated(parent_id, status)
     return {**out, "run_id": parent_id, "seconds": round(time.perf_counter() - start, 3)}
-
-
-def _before_after_plot(before: dict, after: dict, effect: str, path: Path) -> None:
-    import json
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for label, ref, color in (("before", before, "tab:red"), (f"after adding {effect}", after, "tab:green")):
-        rows = [p for p in json.loads(Path(ref["results"]).read_text())["pushes"] if p["role"] == "prediction"]
-        longest = max(len(p["chamfer"]) for p in rows)
-        curve = np.nanmean([np.pad(np.array(p["chamfer"]), (0, longest - len(p["chamfer"])), constant_values=np.nan)
-                            for p in rows], axis=0)
-        axes[0].plot(np.arange(1, longest + 1), 1e3 * curve, color=color, label=label)
-        axes[1].bar(label, 1e3 * ref["summary"]["rollout_chamfer"], color=color)
-    axes[0].axhline(1e3 * before["null_summary"]["rollout_chamfer"], color="0.5", ls="--", label="null (before)")
-    axes[0].set_xlabel("model step of the push"), axes[0].set_ylabel("rollout Chamfer (mm)"), axes[0].legend(fontsize=8)
-    axes[1].set_ylabel("measurement rollout Chamfer at push end (mm)")
-    fig.tight_layout(), fig.savefig(path, dpi=100), plt.close(fig)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
-from prefect import flow, task
+from prefect import flow
 from prefect.futures import as_completed
 
 from adaptigraph.dynamics.config import PROFILES, ModelInputError, warm_epochs
@@ -13,7 +13,7 @@ from flows.common import cached_call, refresh_requested
 from flows.estimation import estimate
 from flows.generate import generate
 from tasks.estimation import held_out_objects
-from tasks.models import evaluate_models, pool_evaluations, train_model
+from tasks.models import describe_model, evaluate_models, pool_evaluations, train_model
 from tasks.tracking import model_ok
 
 TRAINING_SEEDS = 3  # an ordering shown at one training seed is within what a seed changes
@@ -143,16 +143,6 @@ def train(material: str, profile: str = "quick", variant: str = "ours", seed: in
                            train_config=train_config, overrides=overrides, progress=progress,
                            **({"init": init} if init else {}))
     return {**ref, "cache_hit": hit, "dataset": dataset, "seconds": round(time.perf_counter() - start, 3)}
-
-
-@task(name="describe_model")
-def describe_model(model: str) -> dict:
-    """The provenance stored in a model file: data sets, training settings, variant, run."""
-    from adaptigraph.dynamics.io import load_model
-    from tasks.tracking import resolve_model
-
-    _, extra = load_model(resolve_model(model))
-    return extra
 
 
 @flow(name="evaluate")

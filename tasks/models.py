@@ -43,6 +43,16 @@ def _loss_plot(history: list[dict], path: Path) -> None:
     fig.tight_layout(), fig.savefig(path, dpi=110), plt.close(fig)
 
 
+@task(name="describe_model")
+def describe_model(model: str) -> dict:
+    """The provenance stored in a model file: data sets, training settings, variant, run."""
+    from adaptigraph.dynamics.io import load_model
+    from tasks.tracking import resolve_model
+
+    _, extra = load_model(resolve_model(model))
+    return extra
+
+
 @task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress", "tracking")),
       persist_result=True, result_serializer="json")
 def train_model(datasets: list[dict], variant: str, profile: str, train_config: dict, overrides: dict,

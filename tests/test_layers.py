@@ -35,3 +35,16 @@ def test_library_never_imports_orchestration():
 def test_tasks_never_import_flows():
     for path in sorted((ROOT / "tasks").rglob("*.py")):
         assert "flows" not in set(imported_roots(path)), path
+
+
+def test_flows_define_no_tasks():
+    """A flow composes the tasks of tasks/: a task defined in a flow module escapes the layer's rules."""
+    offenders = []
+    for path in sorted((ROOT / "flows").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                for deco in node.decorator_list:
+                    target = deco.func if isinstance(deco, ast.Call) else deco
+                    if (target.id if isinstance(target, ast.Name) else getattr(target, "attr", None)) == "task":
+                        offenders.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
+    assert not offenders, offenders

@@ -11,6 +11,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from adaptigraph.episodes import EpisodeWriter
 from adaptigraph.files import atomic_path
 from registry import Material, Profile, RegistryError
@@ -74,3 +76,19 @@ def write_measurements(material: Material, effects: dict[str, float], episodes: 
     with atomic_path(target) as tmp:
         tmp.write_text(json.dumps(truth, indent=1, sort_keys=True))
     return out, target
+
+
+def null_material(material: Material, episodes: Sequence) -> Material:
+    """The material as the physics null simulates it: pushed as fast as the measurements, push by push
+    (for each push index the median speed over the objects, to 1 mm/s), so that a protocol of slow and
+    fast pushes is mirrored. Speed decides what the data can tell apart (a rope's slide after the stick
+    stops shows friction only when fast; drag grows with speed and Coulomb friction does not)."""
+    from sim.replay import tool_motion
+
+    default = material.interaction.push_speed(0)
+    per_index = [[tool_motion(e.pushes[k])[2] for e in episodes if k < len(e.pushes)]
+                 for k in range(max(len(e.pushes) for e in episodes))]
+    speeds = tuple(round(float(np.median([v for v in s if v > 0] or [default])), 3) for s in per_index)
+    if len(set(speeds)) == 1:
+        speeds = speeds[:1]  # one speed for every push: the registry's form, and `material` itself when equal
+    return material.pushed_at(speeds)

@@ -204,3 +204,27 @@ def diagnosis_report(path, title: str, answer: str, probe, confusions: list[dict
         body.append(_table(list(model_view), [list(model_view.values())]))
     body.append("".join(f"<p class=note>{html.escape(t)}</p>" for t in notes))
     return _write(path, title, "".join(body))
+
+
+def before_after_plot(before: dict, after: dict, effect: str, path: Path) -> None:
+    """The discover loop's figure: the measurements' rollout Chamfer by model step before and after adding
+    `effect` (against the null before), and at push end. `before`, `after`: compare results (their JSON files)."""
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for label, ref, color in (("before", before, "tab:red"), (f"after adding {effect}", after, "tab:green")):
+        rows = [p for p in json.loads(Path(ref["results"]).read_text())["pushes"] if p["role"] == "prediction"]
+        longest = max(len(p["chamfer"]) for p in rows)
+        curve = np.nanmean([np.pad(np.array(p["chamfer"]), (0, longest - len(p["chamfer"])), constant_values=np.nan)
+                            for p in rows], axis=0)
+        axes[0].plot(np.arange(1, longest + 1), 1e3 * curve, color=color, label=label)
+        axes[1].bar(label, 1e3 * ref["summary"]["rollout_chamfer"], color=color)
+    axes[0].axhline(1e3 * before["null_summary"]["rollout_chamfer"], color="0.5", ls="--", label="null (before)")
+    axes[0].set_xlabel("model step of the push"), axes[0].set_ylabel("rollout Chamfer (mm)"), axes[0].legend(fontsize=8)
+    axes[1].set_ylabel("measurement rollout Chamfer at push end (mm)")
+    fig.tight_layout(), fig.savefig(path, dpi=100), plt.close(fig)

@@ -154,8 +154,7 @@ def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_wha
     after_run = client.get_run(lineage["lineage.compare_after"])
     assert float(after_run.data.params["known.table_tilt"]) == pytest.approx(value)
     assert all(e["phi"]["table_tilt"] == pytest.approx(value) for e in out["after"]["estimates"].values())
-    # tilt is a property now, no longer a candidate of the next diagnosis (the loop run again from the
-    # retrained model answered none here until session 10; it costs two 2-property probes, ~3 min of CI)
+    # tilt is a property now, no longer a candidate of the next diagnosis
     assert "table_tilt" not in load_registry(registry).materials["rope"].effects
 
 

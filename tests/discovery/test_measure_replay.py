@@ -68,7 +68,7 @@ def test_the_physics_null_is_pushed_as_fast_as_the_measurements(tilted):
     material is unchanged (one cached null serves all), three times faster it is pushed at 0.3 m/s."""
     import dataclasses
 
-    from flows.discovery import null_material
+    from adaptigraph.discovery.measurements import null_material
 
     rope = get_material("rope")
     with EpisodeReader(tilted) as reader:
@@ -83,7 +83,7 @@ def test_the_physics_null_is_pushed_as_fast_as_the_measurements(tilted):
 def test_pushes_at_two_speeds_are_measured_so_and_the_null_mirrors_them(tmp_path, capfd):
     """`--tool-speed 0.1,0.3`: each object's pushes alternate slow and fast (read back from the tool's track),
     the truth says so, and the physics null is pushed at the same speed push by push."""
-    from flows.discovery import null_material
+    from adaptigraph.discovery.measurements import null_material
 
     rope = get_material("rope")
     out = tmp_path / "two.h5"
