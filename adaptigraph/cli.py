@@ -415,9 +415,9 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
 
 
 def cmd_add_effect(args: argparse.Namespace) -> dict:
-    from flows.discovery import add_effect
+    from tasks.discovery import add_effect
 
-    out = add_effect(args.material, args.effect)
+    out = add_effect.fn(args.material, args.effect)  # a file edit: no flow, no server needed
     if not args.json:
         print(f"{args.material}: {args.effect} is now a property ({', '.join(out['properties'])}); registry: "
               f"{out['registry']}. Rerun generate/train/compare: only stages whose inputs changed rerun.",

@@ -12,6 +12,7 @@ from prefect import flow
 from adaptigraph.hashing import file_sha256
 from flows.models import training_settings, warm_start_ref
 from tasks.discovery import (
+    add_effect,
     NULL_PROBE_OBJECTS,
     NULL_PROBE_SEED,
     compare_measurements,
@@ -100,24 +101,6 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
     return {**result, "compare": compared, "seconds": round(time.perf_counter() - start, 3)}
 
 
-def add_effect(material: str, effect: str) -> dict:
-    """Promote `effect` to a property of `material` in the project's registry (copied from the shipped one)."""
-    from adaptigraph.settings import project_home
-    from registry import default_registry_path, get_material, load_registry
-    from registry.edit import ensure_project_copy, project_registry, promote_effect
-
-    source = default_registry_path()
-    target = project_registry(project_home())
-    if source != target and "ADAPTIGRAPH_REGISTRY" not in os.environ:
-        source = ensure_project_copy(source, project_home())
-    elif source != target:
-        target = source  # the user chose a registry file: edit that one
-    promote_effect(source, target, material, effect)
-    declared = get_material(material, load_registry(target))
-    return {"registry": str(target), "material": material, "effect": effect,
-            "properties": list(declared.properties), "effects": list(declared.effects)}
-
-
 @flow(name="discover")
 def discover(model: str, measurements: str, profile: str = "quick", pushes: int = ESTIMATION_PUSHES, trials: int = 30,
              seed: int = 0, epochs: int | None = None, workers: int | None = None,
@@ -127,30 +110,24 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
     The parent run is created through the client and its id passed explicitly to the stages, which log
     their own (child) runs; cached stages appear on the parent as lineage tags naming the runs that made them.
     """
-    from mlflow.tracking import MlflowClient
-
     from adaptigraph.discovery.report import before_after_plot
     from flows.common import cached_call
     from flows.generate import generate
     from flows.models import dataset_ref
     from tasks.models import train_model
-    from tasks.tracking import experiment_id, model_ok, results_file, write_json
+    from tasks.tracking import ParentRun, model_ok, results_file, write_json
 
     start = time.perf_counter()
     name = Path(measurements).name
-    client = MlflowClient()
-    parent_id = client.create_run(experiment_id(), run_name=f"discover {name}",
-                                  tags={"stage": "discover", "measurements": name}).info.run_id
-    status = "FAILED"
-    try:
-        for key, value in {"model": model, "measurements": measurements, "profile": profile, "pushes": pushes}.items():
-            client.log_param(parent_id, key, str(value))
+    with ParentRun(None, f"discover {name}", {"stage": "discover", "measurements": name}) as parent:
+        parent_id = parent.run_id
+        parent.log_params({"model": model, "measurements": measurements, "profile": profile, "pushes": pushes})
         found = diagnose(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
                          workers=workers, null_objects=null_objects, parent_run_id=parent_id)
         before = found["compare"]
-        client.set_tag(parent_id, "lineage.compare_before", before["run_id"])
-        client.set_tag(parent_id, "lineage.diagnose", found["run_id"])
-        client.log_metric(parent_id, "before.rollout_chamfer", before["summary"]["rollout_chamfer"])
+        parent.set_tag("lineage.compare_before", before["run_id"])
+        parent.set_tag("lineage.diagnose", found["run_id"])
+        parent.log_metric("before.rollout_chamfer", before["summary"]["rollout_chamfer"])
         out = {"answer": found["answer"], "ranking": found["ranking"], "diagnose_report": found["report"],
                "before": {"model_uri": before["model_uri"], **before["summary"], "report": before["report"]},
                "after": None}
@@ -158,8 +135,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             info = describe_model(before["model_uri"])
             material = info["datasets"][0]["material"]
             added = add_effect(material, found["answer"])
-            client.log_param(parent_id, "added_effect", found["answer"])
-            client.log_param(parent_id, "registry", added["registry"])
+            parent.log_params({"added_effect": found["answer"], "registry": added["registry"]})
             data = generate(material=material, profile=profile, seed=seed, progress=progress)
             # warm-started from the model before: it keeps what that model learned and learns the new input
             train_config, overrides = training_settings(profile, epochs, seed, warm=True)
@@ -168,29 +144,25 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],
                                        profile=profile, train_config=train_config, overrides=overrides,
                                        progress=progress, init=warm_start_ref(before["model_uri"]))
-            client.set_tag(parent_id, "lineage.train_after", trained["run_id"])
+            parent.set_tag("lineage.train_after", trained["run_id"])
             # the added effect is a property of the rig, shared by every measured object: hold it at the value
             # the diagnosis fitted on all of them; each object's own properties are estimated as before
             known = {found["answer"]: next(r["value"] for r in found["ranking"] if r["effect"] == found["answer"])}
-            client.log_param(parent_id, f"known.{found['answer']}", known[found["answer"]])
+            parent.log_params({f"known.{found['answer']}": known[found["answer"]]})
             after = compare(model=trained["model_uri"], measurements=measurements, pushes=pushes, trials=trials,
                             seed=seed, parent_run_id=parent_id, known=known)
-            client.set_tag(parent_id, "lineage.compare_after", after["run_id"])
+            parent.set_tag("lineage.compare_after", after["run_id"])
             fall = 1.0 - after["summary"]["rollout_chamfer"] / before["summary"]["rollout_chamfer"]
-            client.log_metric(parent_id, "after.rollout_chamfer", after["summary"]["rollout_chamfer"])
-            client.log_metric(parent_id, "error_fall", fall)
+            parent.log_metric("after.rollout_chamfer", after["summary"]["rollout_chamfer"])
+            parent.log_metric("error_fall", fall)
             plot = results_file(f"discover-{parent_id[:12]}.png")
             before_after_plot(before, after, found["answer"], plot)
-            client.log_artifact(parent_id, str(plot))
+            parent.log_artifact(plot)
             out.update({"added": added, "known": known, "dataset": data["path"], "train": {**trained, "cache_hit": hit},
                         "after": {"model_uri": after["model_uri"], **after["summary"], "report": after["report"],
                                   "estimates": after["estimates"]},
                         "error_fall": fall, "plot": str(plot)})
         else:
-            client.set_tag(parent_id, "outcome", "no declared effect explains the mismatch")
-        summary = write_json(out, results_file(f"discover-{parent_id[:12]}.json"))
-        client.log_artifact(parent_id, str(summary))
-        status = "FINISHED"
-    finally:
-        client.set_terminated(parent_id, status)
+            parent.set_tag("outcome", "no declared effect explains the mismatch")
+        parent.log_artifact(write_json(out, results_file(f"discover-{parent_id[:12]}.json")))
     return {**out, "run_id": parent_id, "seconds": round(time.perf_counter() - start, 3)}

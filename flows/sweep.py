@@ -36,6 +36,7 @@ from flows.models import (
     training_settings,
 )
 from tasks.data import generate_data, reference_ok
+from tasks.tracking import Lineage, ParentRun
 
 # The tasks each stage owns: what a refresh of the stage reruns.
 STAGE_TASKS = {
@@ -105,63 +106,31 @@ def stage(stage: Stage, spec_file: str | None = None, spec: ExperimentSpec | Non
 @flow(name="sweep-stages")
 def sweep_stages(spec: dict, stages: list[str], refresh: list[str]) -> dict:
     """The stages of a validated spec, under one MLflow parent run."""
-    from mlflow.tracking import MlflowClient
-
-    from tasks.tracking import experiment_id, flat, results_file, write_json
+    from tasks.models import crown_champion
+    from tasks.tracking import flat, results_file, write_json
 
     start = time.perf_counter()
     spec = ExperimentSpec.model_validate(spec)
     experiment = experiment_name(spec)
-    client = MlflowClient()
     tags = {"stage": "sweep", "spec": spec.name, "stages": ",".join(stages), "refresh": ",".join(refresh) or "none"}
-    parent = client.create_run(experiment_id(experiment), run_name=f"sweep {spec.name} ({'+'.join(stages)})",
-                               tags=tags).info.run_id
-    tracking = {"experiment": experiment, "parent_run_id": parent}
-    lineage = Lineage(client, parent)
     refreshed = set().union(*[STAGE_TASKS[s] for s in downstream_of(refresh) if s in stages])
-    status = "FAILED"
-    try:
-        client.log_batch(parent, params=[_param(k, v) for k, v in flat("spec", spec.model_dump(mode="json")).items()])
-        out: dict = {"experiment": experiment, "run_id": parent, "stages": stages, "refresh": refresh, "results": {}}
+    with ParentRun(experiment, f"sweep {spec.name} ({'+'.join(stages)})", tags) as parent:
+        tracking = {"experiment": experiment, "parent_run_id": parent.run_id}
+        lineage = Lineage(parent)
+        parent.log_params(flat("spec", spec.model_dump(mode="json")))
+        out: dict = {"experiment": experiment, "run_id": parent.run_id, "stages": stages, "refresh": refresh,
+                     "results": {}}
         with refreshing(refreshed):
             for material in spec.materials:
                 for seed in spec.seeds:
                     key = f"{material}.s{seed}"
                     out["results"][key] = _material_seed(spec, material, seed, stages, tracking, lineage.under(key))
             if "evaluate" in stages:
-                out["champions"] = {m: _crown(client, parent, m) for m in spec.materials}
+                out["champions"] = {m: crown_champion(parent, m) for m in spec.materials}
         out["executed"] = lineage.executed
         out["cached"] = lineage.cached
-        summary = write_json(out, results_file(f"sweep-{parent[:12]}.json"))
-        client.log_artifact(parent, str(summary))
-        status = "FINISHED"
-    finally:
-        client.set_terminated(parent, status)
+        parent.log_artifact(write_json(out, results_file(f"sweep-{parent.run_id[:12]}.json")))
     return {**out, "seconds": round(time.perf_counter() - start, 3)}
-
-
-def _param(key: str, value: str):
-    from mlflow.entities import Param
-
-    return Param(key[:250], str(value)[:6000])
-
-
-class Lineage:
-    """Lineage tags on the sweep's parent run: which run (or file) produced each stage, and whether cached."""
-
-    def __init__(self, client, parent: str, prefix: str = "", executed=None, cached=None):
-        self.client, self.parent, self.prefix = client, parent, prefix
-        self.executed = executed if executed is not None else []
-        self.cached = cached if cached is not None else []
-
-    def under(self, prefix: str) -> Lineage:
-        return Lineage(self.client, self.parent, prefix, self.executed, self.cached)
-
-    def record(self, stage: str, produced: str, cache_hit: bool) -> None:
-        key = f"{self.prefix}.{stage}" if self.prefix else stage
-        self.client.set_tag(self.parent, f"lineage.{key}", produced)
-        self.client.set_tag(self.parent, f"cached.{key}", str(cache_hit).lower())
-        (self.cached if cache_hit else self.executed).append(key)
 
 
 def _on_cluster() -> bool:
@@ -244,29 +213,3 @@ def _discover(spec: ExperimentSpec, material: str, model_uri: str, seed: int, tr
         lineage.record(f"discover.{name}", result["run_id"], False)
         out[name] = {k: result[k] for k in ("run_id", "answer", "ranking", "report", "summary") if k in result}
     return out
-
-
-def _crown(client, parent: str, material: str) -> str | None:
-    """Alias `champion` on the best validated `ours` version of the material: the largest data profile,
-    then the lowest held-out rollout Chamfer with true φ; recorded on the sweep's parent run."""
-    from registry import get_material
-    from tasks.models import model_name
-
-    name = model_name(material, "ours")
-    profiles = get_material(material).profiles
-    best, best_key = None, None
-    for version in client.search_model_versions(f"name = '{name}'"):
-        metric = client.get_run(version.run_id).data.metrics.get("heldout.rollout_chamfer")
-        profile = version.tags.get("profile")
-        if metric is None or profile not in profiles:
-            continue
-        key = (-profiles[profile].episodes, metric)
-        if best_key is None or key < best_key:
-            best, best_key = version, key
-    if best is None:
-        return None
-    client.set_registered_model_alias(name, "champion", best.version)
-    uri = f"models:/{name}/{best.version}"
-    client.set_tag(parent, f"champion.{material}", uri)
-    return uri
-

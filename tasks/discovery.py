@@ -12,6 +12,7 @@ from pathlib import Path
 
 import mlflow
 from prefect import task
+from prefect.cache_policies import NO_CACHE
 
 from adaptigraph.hashing import file_sha256, value_sha256
 from tasks.caching import code_digest, code_policy
@@ -201,3 +202,26 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
         mlflow.log_artifact(str(report))
         log_json(payload, "diagnosis.json")
     return {**payload, "report": str(report), "results": str(results), "run_id": run.info.run_id}
+
+
+@task(name="add_effect", cache_policy=NO_CACHE)
+def add_effect(material: str, effect: str) -> dict:
+    """Promote `effect` to a property of `material` in the project's registry (copied from the shipped one).
+
+    Never cached: it edits a file. `add_effect.fn` is the same edit without a Prefect task run."""
+    import os
+
+    from adaptigraph.settings import project_home
+    from registry import default_registry_path, get_material, load_registry
+    from registry.edit import ensure_project_copy, project_registry, promote_effect
+
+    source = default_registry_path()
+    target = project_registry(project_home())
+    if source != target and "ADAPTIGRAPH_REGISTRY" not in os.environ:
+        source = ensure_project_copy(source, project_home())
+    elif source != target:
+        target = source  # the user chose a registry file: edit that one
+    promote_effect(source, target, material, effect)
+    declared = get_material(material, load_registry(target))
+    return {"registry": str(target), "material": material, "effect": effect,
+            "properties": list(declared.properties), "effects": list(declared.effects)}

@@ -205,3 +205,30 @@ def pool_evaluations(evaluations: list[dict], seeds: list[int], models: list[str
     return {"run_id": run.info.run_id, "seeds": seeds, "models": list(models), "methods": methods, "gaps": pooled["gaps_vs_ours_true_phi"],
             "table": text, "plot": str(plot_path), "results": str(rows_path),
             "per_seed_runs": [e["run_id"] for e in evaluations]}
+
+
+def crown_champion(parent, material: str) -> str | None:
+    """Alias `champion` on the best validated `ours` version of the material: the largest data profile,
+    then the lowest held-out rollout Chamfer with true φ; recorded on the sweep's parent run (a ParentRun)."""
+    from mlflow.tracking import MlflowClient
+
+    from registry import get_material
+
+    client = MlflowClient()
+    name = model_name(material, "ours")
+    profiles = get_material(material).profiles
+    best, best_key = None, None
+    for version in client.search_model_versions(f"name = '{name}'"):
+        metric = client.get_run(version.run_id).data.metrics.get("heldout.rollout_chamfer")
+        profile = version.tags.get("profile")
+        if metric is None or profile not in profiles:
+            continue
+        key = (-profiles[profile].episodes, metric)
+        if best_key is None or key < best_key:
+            best, best_key = version, key
+    if best is None:
+        return None
+    client.set_registered_model_alias(name, "champion", best.version)
+    uri = f"models:/{name}/{best.version}"
+    parent.set_tag(f"champion.{material}", uri)
+    return uri

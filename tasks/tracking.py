@@ -87,6 +87,55 @@ def register(run_id: str, artifact_path: str, name: str, tags: dict[str, str], a
     return f"models:/{name}/{version.version}"
 
 
+class ParentRun:
+    """An MLflow run that groups a flow's stage runs, created through the client rather than the active-run
+    stack, so that stages in threads or on a cluster log their own runs under it by id. Used as a context
+    manager: it ends FINISHED, or FAILED when the block raises."""
+
+    def __init__(self, experiment: str | None, name: str, tags: dict[str, str]):
+        self.client = MlflowClient()
+        self.run_id = self.client.create_run(experiment_id(experiment), run_name=name, tags=tags).info.run_id
+
+    def __enter__(self) -> ParentRun:
+        return self
+
+    def __exit__(self, kind, value, trace) -> None:
+        self.client.set_terminated(self.run_id, "FAILED" if kind else "FINISHED")
+
+    def log_params(self, params: dict) -> None:
+        """Params as strings, keys and values cut to MLflow's limits."""
+        from mlflow.entities import Param
+
+        self.client.log_batch(self.run_id, params=[Param(k[:250], str(v)[:6000]) for k, v in params.items()])
+
+    def set_tag(self, key: str, value: str) -> None:
+        self.client.set_tag(self.run_id, key, value)
+
+    def log_metric(self, key: str, value: float) -> None:
+        self.client.log_metric(self.run_id, key, value)
+
+    def log_artifact(self, path: str | Path) -> None:
+        self.client.log_artifact(self.run_id, str(path))
+
+
+class Lineage:
+    """Lineage tags on a parent run: which run (or file) produced each stage, and whether it was cached."""
+
+    def __init__(self, parent: ParentRun, prefix: str = "", executed=None, cached=None):
+        self.parent, self.prefix = parent, prefix
+        self.executed = executed if executed is not None else []
+        self.cached = cached if cached is not None else []
+
+    def under(self, prefix: str) -> Lineage:
+        return Lineage(self.parent, prefix, self.executed, self.cached)
+
+    def record(self, stage: str, produced: str, cache_hit: bool) -> None:
+        key = f"{self.prefix}.{stage}" if self.prefix else stage
+        self.parent.set_tag(f"lineage.{key}", produced)
+        self.parent.set_tag(f"cached.{key}", str(cache_hit).lower())
+        (self.cached if cache_hit else self.executed).append(key)
+
+
 class ModelReferenceError(ValueError):
     """A model reference that resolves to nothing; one line."""
 

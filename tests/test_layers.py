@@ -48,3 +48,10 @@ def test_flows_define_no_tasks():
                     if (target.id if isinstance(target, ast.Name) else getattr(target, "attr", None)) == "task":
                         offenders.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
     assert not offenders, offenders
+
+
+def test_flows_never_import_mlflow():
+    """MLflow bookkeeping (parent runs, lineage, aliases) is the tasks' job: a flow reads as its stages."""
+    offenders = [str(p.relative_to(ROOT)) for p in sorted((ROOT / "flows").rglob("*.py"))
+                 if "mlflow" in set(imported_roots(p))]
+    assert not offenders, offenders
