@@ -122,8 +122,9 @@ class TrainConfig:
     learning_rate: float = 2e-3  # Adam (paper: 1e-3)
     lr_decay: float = 0.1  # final learning rate as a fraction of the first (exponential decay)
     epochs: int = 20  # passes over the training windows; the paper's 100k iterations are a GPU budget
-    noise: float = 6e-4  # m, std of the random walk on input histories at the newest position (GNS):
-    # robustness to the model's own errors
+    noise: float = 2.4e-3  # m, std of the random walk on input histories at the newest position (GNS):
+    # robustness to the model's own errors; more noise (0.6 -> 1.2 -> 2.4 mm) made the stiff quartile's
+    # rollouts better at quick (bench/README.md)
     rigid_noise: float = 0.0  # m, RMS displacement of a random walk of each object as a whole on its input
     # history (per-particle noise averages out over an object, a rollout's drift does not); off for rope:
     # 1 mm made the stiffest quartile's rollouts worse (bench/README.md)

@@ -93,7 +93,8 @@ def test_unknown_material_is_a_clear_error(model):
 
 
 def test_training_lowers_the_loss_and_is_deterministic():
-    config = TrainConfig(epochs=6, batch_size=4, learning_rate=3e-3, threads=1)
+    # little input noise: the training loss is measured on noisy inputs, and these pushes move millimetres
+    config = TrainConfig(epochs=6, batch_size=4, learning_rate=3e-3, threads=1, noise=6e-4)
     a = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
     b = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False)
     losses = [r["train_loss"] for r in a.history]
