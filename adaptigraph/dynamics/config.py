@@ -122,9 +122,9 @@ class TrainConfig:
     learning_rate: float = 2e-3  # Adam (paper: 1e-3)
     lr_decay: float = 0.1  # final learning rate as a fraction of the first (exponential decay)
     epochs: int = 20  # passes over the training windows; the paper's 100k iterations are a GPU budget
-    noise: float = 2.4e-3  # m, std of the random walk on input histories at the newest position (GNS):
-    # robustness to the model's own errors; more noise (0.6 -> 1.2 -> 2.4 mm) made the stiff quartile's
-    # rollouts better at quick (bench/README.md)
+    noise: float = 4.8e-3  # m, std of the random walk on input histories at the newest position (GNS):
+    # robustness to the model's own errors; the best of 0.6-9.6 mm at quick on the tuning data: less left
+    # stiff ropes' rollouts worse with the true φ than without, more drowned φ's effect (bench/README.md)
     rigid_noise: float = 0.0  # m, RMS displacement of a random walk of each object as a whole on its input
     # history (per-particle noise averages out over an object, a rollout's drift does not); off for rope:
     # 1 mm made the stiffest quartile's rollouts worse (bench/README.md)
