@@ -6,6 +6,7 @@ import yaml
 
 from adaptigraph.discovery.atlas import atlas
 from adaptigraph.discovery.compare import Residuals
+from adaptigraph.discovery.fit import LocalFit
 from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve
 from registry import DEFAULT_PATH, RegistryError, load_registry
 from registry.edit import promote_effect
@@ -79,7 +80,7 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
     values = np.unique(np.concatenate([np.linspace(*effect.range, 7), [effect.default]]))
     search = PhysicsFit.__new__(PhysicsFit)  # the search alone: refits replaced by a known cost
     search.material, search.props, search.say = material, [], lambda _msg: None
-    search.local_fits = lambda start, name, vs, known=None: [((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
+    search.local_fits = lambda start, name, vs, known=None: [LocalFit((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
     coarse = np.where(values == values[3], 0.0, 1.0)  # the coarse grid (at the base's φ) best at 6.7
     best, errors = search.profile_search("damping", values, coarse, np.zeros((2, 1)))
     assert best == pytest.approx(14.2)  # three moves of the bracket, then the parabola's vertex
@@ -101,7 +102,7 @@ def test_the_profile_search_walks_from_the_default_to_a_large_damping_without_re
 
     def local_fits(start, name, vs, known=None):
         tried.extend(vs)
-        return [((v - 18.1) ** 2, np.full(3, v), start) for v in vs]
+        return [LocalFit((v - 18.1) ** 2, np.full(3, v), start) for v in vs]
 
     search.local_fits = local_fits
     best, _ = search.profile_search("damping", values, np.where(values == effect.default, 0.0, 1.0), np.zeros((2, 1)))
@@ -156,7 +157,7 @@ def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
     def local_fits(start, name, vs, known=None):  # φ found at a value: the value itself
         starts.append((tuple(vs), float(start[0, 0])))
         calls.append(known)
-        return [(abs(v - 0.3208), np.full(3, v), np.full_like(start, v)) for v in vs]  # sharper than a parabola
+        return [LocalFit(abs(v - 0.3208), np.full(3, v), np.full_like(start, v)) for v in vs]  # sharper than a parabola
 
     search.local_fits = local_fits
     coarse_errors = [np.full(3, 100.0 + g) for g in values]  # what the coarse grid replayed at the base's φ
