@@ -38,7 +38,7 @@ def main() -> None:
     parser.add_argument("--out", help="write every figure as JSON here")
     args = parser.parse_args()
     started = time.perf_counter()
-    demo = subprocess.run([sys.executable, "-m", "adaptigraph.cli", "demo", "--profile", args.profile, "--seed",
+    demo = subprocess.run([sys.executable, "-m", "cli", "demo", "--profile", args.profile, "--seed",
                            str(args.data_seed), "--seeds", str(args.seeds), "--json"],
                           stdout=subprocess.PIPE, check=True, text=True)
     result = json.loads(demo.stdout)

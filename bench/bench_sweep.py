@@ -21,7 +21,7 @@ import time
 
 def sweep(spec: str, env: dict) -> tuple[float, dict]:
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "adaptigraph.cli", "sweep", "--spec", spec, "--json"], env=env,
+    proc = subprocess.run([sys.executable, "-m", "cli", "sweep", "--spec", spec, "--json"], env=env,
                           capture_output=True, text=True)
     seconds = time.perf_counter() - start
     if proc.returncode != 0:

@@ -16,7 +16,7 @@ def run(*args, home=None, timeout=240):
     env = dict(os.environ)
     if home is not None:
         env["ADAPTIGRAPH_HOME"] = str(home)
-    proc = subprocess.run([sys.executable, "-m", "adaptigraph.cli", *args], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True,
                           env=env, timeout=timeout)
     return proc.returncode, proc.stdout, proc.stderr
 

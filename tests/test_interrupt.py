@@ -18,7 +18,7 @@ def test_kill_during_generation_then_rerun_regenerates(tmp_path):
     registry = tmp_path / "materials.yaml"
     registry.write_text(yaml.safe_dump(data))
     env = {**os.environ, "ADAPTIGRAPH_HOME": str(tmp_path / "home"), "ADAPTIGRAPH_REGISTRY": str(registry)}
-    cmd = [sys.executable, "-m", "adaptigraph.cli", "generate", "--material", "rope", "--profile", "short",
+    cmd = [sys.executable, "-m", "cli", "generate", "--material", "rope", "--profile", "short",
            "--workers", "1", "--json"]
     out_dir = tmp_path / "home" / "data" / "datasets"
 

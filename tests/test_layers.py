@@ -1,12 +1,11 @@
-"""Imports point one way: flows -> tasks -> library. The library never imports prefect or mlflow."""
+"""Imports point one way: cli -> flows -> tasks -> library. The library never imports prefect or mlflow."""
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ["sim", "registry", "adaptigraph"]
-APPLICATION = {"adaptigraph/cli.py"}  # the command line runs flows, so it may import them (lazily)
-FORBIDDEN = {"prefect", "mlflow", "tasks", "flows"}
+FORBIDDEN = {"prefect", "mlflow", "tasks", "flows", "cli"}
 
 
 def imported_roots(path):
@@ -23,8 +22,6 @@ def test_library_never_imports_orchestration():
     for package in LIBRARY:
         for path in sorted((ROOT / package).rglob("*.py")):
             rel = str(path.relative_to(ROOT))
-            if rel in APPLICATION:
-                continue
             bad = FORBIDDEN & set(imported_roots(path))
             if bad:
                 offenders.append(f"{rel}: {sorted(bad)}")
@@ -34,7 +31,13 @@ def test_library_never_imports_orchestration():
 
 def test_tasks_never_import_flows():
     for path in sorted((ROOT / "tasks").rglob("*.py")):
-        assert "flows" not in set(imported_roots(path)), path
+        assert not {"flows", "cli"} & set(imported_roots(path)), path
+
+
+def test_flows_never_import_the_command_line():
+    for path in sorted((ROOT / "flows").rglob("*.py")):
+        assert "cli" not in set(imported_roots(path)), path
+    assert any("flows" in set(imported_roots(p)) for p in (ROOT / "cli").rglob("*.py"))  # the scan sees cli's imports
 
 
 def test_flows_define_no_tasks():

@@ -6,7 +6,7 @@ from pathlib import Path
 import mlflow
 import pytest
 
-from adaptigraph.cli import main
+from cli.main import main
 from flows.models import train
 from tasks.tracking import experiment_id
 

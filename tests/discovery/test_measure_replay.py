@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from adaptigraph.cli import main
+from cli.main import main
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.metrics import chamfer
 from registry import get_material

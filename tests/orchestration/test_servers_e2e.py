@@ -184,7 +184,7 @@ def test_a_sweep_on_a_dask_local_cluster(servers):
                                         "training": {**TINY["training"], "seeds": 1},  # pooling: the test above
                                         "cluster": {"scheduler": cluster.scheduler_address, "workers": 1}}))
         with get_task_stream(client) as stream:
-            result = cli([sys.executable, "-m", "adaptigraph.cli", "sweep", "--spec", str(spec), "--json"], env)
+            result = cli([sys.executable, "-m", "cli", "sweep", "--spec", str(spec), "--json"], env)
         out = json.loads(result.stdout)
         ran = {item["key"].rsplit("-", 1)[0] for item in stream.data}
     assert {"generate_data", "train_model", "evaluate_models"} <= ran  # simulation and training on the cluster

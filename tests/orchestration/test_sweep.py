@@ -8,7 +8,7 @@ import pytest
 import yaml
 from mlflow.tracking import MlflowClient
 
-from adaptigraph.cli import main
+from cli.main import main
 from adaptigraph.experiment import load_spec, upstream_of
 from adaptigraph.hashing import file_sha256
 from flows.sweep import run_spec
@@ -145,7 +145,7 @@ def test_a_server_that_is_down_is_named_in_one_line(tmp_path):
     for variable, value, what in (("PREFECT_API_URL", f"http://127.0.0.1:{port}/api", "Prefect API"),
                                   ("MLFLOW_TRACKING_URI", f"http://127.0.0.1:{port}", "MLflow tracking server")):
         env = {**os.environ, variable: value, "ADAPTIGRAPH_HOME": str(tmp_path / "home")}
-        proc = subprocess.run([sys.executable, "-m", "adaptigraph.cli", "sweep", "--spec", str(spec)], env=env,
+        proc = subprocess.run([sys.executable, "-m", "cli", "sweep", "--spec", str(spec)], env=env,
                               capture_output=True, text=True, timeout=120)
         lines = [line for line in proc.stderr.splitlines() if "error" in line]
         assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]

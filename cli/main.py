@@ -1,0 +1,117 @@
+"""`adaptigraph`: parse, set the embedded defaults, run one subcommand, print its result.
+
+Logs and progress go to stderr; with --json, stdout carries one JSON object. Bad input exits 2 with one
+line naming what was wrong; Ctrl-C or `kill` unwinds (temporary files removed) and exits 130.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+from adaptigraph.settings import check_servers, configure_environment
+from cli.parser import build_parser
+from cli.values import UsageError
+
+
+def _known_errors() -> tuple[type[BaseException], ...]:
+    from adaptigraph.dynamics.config import ModelInputError
+    from adaptigraph.dynamics.io import ModelFileError
+    from adaptigraph.dynamics.train import TrainingDiverged
+    from adaptigraph.episodes import EpisodeFormatError
+    from adaptigraph.experiment import SpecError
+    from adaptigraph.settings import ServerUnreachable
+    from registry import RegistryError
+
+    known = [UsageError, RegistryError, EpisodeFormatError, FileNotFoundError, ModelFileError, TrainingDiverged,
+             ModelInputError, SpecError, ServerUnreachable]
+    if "tasks.runs" in sys.modules:
+        known.append(sys.modules["tasks.runs"].RunLookupError)
+    if "tasks.tracking" in sys.modules:
+        known.append(sys.modules["tasks.tracking"].ModelReferenceError)
+    return tuple(known)
+
+
+GRACE = 30.0  # s after Ctrl-C or kill before worker threads (a training, say) are cut off
+_RESULT = {"fd": None, "lock": threading.Lock(), "interrupted": False}  # where --json writes its object, once
+
+
+def _emit(payload: dict) -> None:
+    with _RESULT["lock"]:
+        if _RESULT["fd"] is not None:
+            os.write(_RESULT["fd"], (json.dumps(payload, sort_keys=True) + "\n").encode())
+            os.close(_RESULT["fd"])
+            _RESULT["fd"] = None
+
+
+def _hard_exit(code: int) -> None:
+    _emit({"error": "interrupted"})
+    os._exit(code)
+
+
+def _terminate(signum, frame):
+    """Unwind like Ctrl-C (temporary files are removed); then end the process even if threads still run.
+
+    Nothing is lost by the hard exit: every file is written atomically and training checkpoints each epoch.
+    """
+    if _RESULT["interrupted"]:  # Prefect re-sends SIGTERM to us after its own handler: unwind only once
+        return
+    _RESULT["interrupted"] = True
+    timer = threading.Timer(GRACE, _hard_exit, args=(128 + signum,))
+    timer.daemon = True
+    timer.start()
+    raise KeyboardInterrupt
+
+
+def _interruptions() -> tuple[type[BaseException], ...]:
+    """Ctrl-C, and Prefect's TerminationSignal (what SIGTERM becomes inside a flow run)."""
+    found: list[type[BaseException]] = [KeyboardInterrupt]
+    exceptions = sys.modules.get("prefect.exceptions")
+    if exceptions is not None and hasattr(exceptions, "TerminationSignal"):
+        found.append(exceptions.TerminationSignal)
+    return tuple(found)
+
+
+def main(argv: list[str] | None = None) -> int:
+    started = time.perf_counter()
+    args = build_parser().parse_args(argv)
+    configure_environment()
+    signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
+    signal.signal(signal.SIGINT, _terminate)
+    # In --json mode everything but the result (Prefect and taichi logs, subprocess output) goes to stderr.
+    saved_stdout = None
+    if args.json:
+        sys.stdout.flush()
+        _RESULT["fd"], saved_stdout = os.dup(1), os.dup(1)
+        os.dup2(2, 1)
+    code, payload = 0, None
+    try:
+        with contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext():
+            if args.command not in ("registry", "validate"):
+                check_servers()
+            payload = args.fn(args)
+        payload["seconds"] = round(time.perf_counter() - started, 3)
+    except _known_errors() as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"adaptigraph {args.command}: error: {message}", file=sys.stderr)
+        code, payload = 2, {"error": message}
+    except BaseException as exc:
+        # a library may turn the KeyboardInterrupt our signal handler raised into its own error (taichi's
+        # import says "initialization failed"): after a signal, whatever unwinds is the interruption
+        if not isinstance(exc, _interruptions()) and not _RESULT["interrupted"]:
+            raise
+        _RESULT["interrupted"] = True
+        print(f"adaptigraph {args.command}: interrupted; nothing partial was kept", file=sys.stderr)
+        code, payload = 130, {"error": "interrupted"}
+    _emit(payload)
+    if saved_stdout is not None:  # called in-process (tests, scripts): give the caller its stdout back
+        sys.stdout.flush()
+        os.dup2(saved_stdout, 1)
+        os.close(saved_stdout)
+    return code
+
