@@ -1,4 +1,5 @@
-"""Distances between particle sets, defined once: MSE (corresponding points), Chamfer and EMD.
+"""Distances between particle sets, defined once: MSE (corresponding points), Chamfer and EMD; and
+the exact upper bound of a rate.
 
 Chamfer follows the original work: unsquared nearest-neighbour distance, averaged over each set,
 the two directions summed. Pairwise distances are computed by explicit differences, never by
@@ -10,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
+from scipy.stats import beta
 
 
 def pairwise_distances(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -37,3 +39,11 @@ def emd(x: np.ndarray, y: np.ndarray) -> float:
     cost = np.linalg.norm(x[:, None, :] - y[None, :, :], axis=-1)
     rows, cols = linear_sum_assignment(cost)
     return float(cost[rows, cols].mean())
+
+
+def rate_upper_bound(events: int, trials: int, level: float = 0.95) -> float:
+    """The exact (Clopper-Pearson) one-sided `level` upper confidence bound of a rate seen `events` times
+    in `trials` (0 events in 20 trials: 13.9%)."""
+    if trials < 1 or not 0 <= events <= trials:
+        raise ValueError(f"rate bound: {events} events in {trials} trials")
+    return 1.0 if events == trials else float(beta.ppf(level, events + 1, trials - events))

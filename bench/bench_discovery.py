@@ -1,6 +1,7 @@
 """Benchmark: the discovery protocol (../shared/notes/discovery.md) on a material's declared effects.
 
-    python bench/bench_discovery.py [--material rope] [--seeds 5] [--episodes 2] [--pushes 4] [--tool-speed V[,V...]]
+    python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20]
+                                    [--episodes 2] [--pushes 4] [--tool-speed V[,V...]] [--only CASES]
 
 The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.5 m/s,
 so that each rope's fit and held-out pushes hold one slow and one fast push (the registry's
@@ -9,17 +10,22 @@ friction does not).
 
 For every declared effect at two amplitudes (near the end of its range, and a small step from its
 default), for every seed, hidden-effect measurements are simulated and diagnosed against one simulated
-null; controls (no hidden effect) and an effect that is not on the list (2 mm sensor noise) are
-diagnosed the same way. Prints the confusion matrix, top-1/top-2 accuracy per amplitude (over the effects
-some interaction can find; one the registry declares `absorbed_by` a property is scored apart: its right
-answer is "none" with the pair reported), the false-alarm rate on controls, the recovered effect values
-against the truth, and the wall time.
+null. Each control (no hidden effect) is diagnosed against a null of its own, simulated at its own
+seed, as the null is part of the procedure. Mismatch that is on no effect list is diagnosed the same
+way: 2 mm sensor noise, a 3 mm calibration offset, a 3% scale error, and ropes sampled by another
+particle count (`adaptigraph/discovery/sensors.py`). Prints the confusion matrix, top-1/top-2
+accuracy per amplitude (over the effects some interaction can find; one the registry declares
+`absorbed_by` a property is scored apart: its right answer is "none" with the pair reported), the
+false-alarm rate on the controls with its exact 95% upper bound, the recovered effect values against
+the truth, and the wall time.
+
+Seeds: case k's seed s simulates data seed SEED_BASE + 37 k + s, the shared null SEED_BASE + 995 003,
+control c's own null SEED_BASE + 995 004 + c. SEED_BASE 5000 is the base the probe was tuned on.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
@@ -31,11 +37,20 @@ import numpy as np
 
 from adaptigraph.discovery.measurements import write_measurements
 from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe
+from adaptigraph.discovery.sensors import resampled_along, with_noise, with_offset, with_scale
 from adaptigraph.episodes import EpisodeReader
+from adaptigraph.metrics import rate_upper_bound
 from registry import Profile, get_material
 from sim.dataset import simulate_episodes
 
-NULL_SEED = 1_000_003  # as the diagnose flow's null
+TUNING_BASE = 5000  # the seed base the probe's settings were chosen on
+NULL_OFFSET = 995_003  # the shared null is data seed SEED_BASE + NULL_OFFSET (1 000 003 at the tuning base)
+UNLISTED = {  # mismatch on no effect list: the right answer is "none"
+    "sensor noise 2 mm": lambda episodes, seed: with_noise(episodes, 0.002, seed),
+    "sensor offset 3 mm": lambda episodes, seed: with_offset(episodes, (0.003, 0.0, 0.0)),
+    "sensor scale +3%": lambda episodes, seed: with_scale(episodes, 1.03),
+    "45 points along the rope": lambda episodes, seed: resampled_along(episodes, 45),
+}
 
 
 def amplitudes(effect) -> dict[str, float]:
@@ -45,20 +60,13 @@ def amplitudes(effect) -> dict[str, float]:
     return {"large": effect.default + 0.9 * (far - effect.default), "small": effect.default + 0.3 * (far - effect.default)}
 
 
-def noisy(episodes, sigma: float, seed: int):
-    rng = np.random.default_rng(seed)
-    out = []
-    for e in episodes:
-        pushes = tuple(dataclasses.replace(p, object=(p.object + rng.normal(scale=sigma, size=p.object.shape))
-                                           .astype(np.float32)) for p in e.pushes)
-        out.append(dataclasses.replace(e, pushes=pushes))
-    return out
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--material", default="rope")
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seed-base", type=int, default=TUNING_BASE,
+                        help=f"first data seed (default {TUNING_BASE}, the tuning base: report figures from another)")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per hidden-effect and unlisted case")
+    parser.add_argument("--controls", type=int, default=20, help="controls, each diagnosed against its own null")
     parser.add_argument("--episodes", type=int, default=2, help="objects per measurement file")
     parser.add_argument("--pushes", type=int, default=4)
     parser.add_argument("--null-objects", type=int, default=6)
@@ -74,15 +82,18 @@ def main() -> None:
         material = material.pushed_at(speeds)
     config = ProbeConfig(workers=args.workers)
     started = time.perf_counter()
-    null_episodes = list(simulate_episodes(material, Profile(episodes=args.null_objects, pushes=args.pushes),
-                                           NULL_SEED, args.workers))
-    null = probe(material, null_episodes, config)
+    def simulated_null(seed: int):
+        episodes = simulate_episodes(material, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
+                                     args.workers)
+        return probe(material, list(episodes), config)
+
+    null = simulated_null(args.seed_base + NULL_OFFSET)
     print(f"null: {args.null_objects} objects x {args.pushes} pushes, base replay error {null.base_error * 1e3:.2f} mm, "
           f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
-    cases = [("none", "control", None, s) for s in range(args.seeds)]
+    cases = [("none", "control", None, s) for s in range(args.controls)]
     cases += [(name, amp, value, s) for name, e in material.effects.items()
               for amp, value in amplitudes(e).items() for s in range(args.seeds)]
-    cases += [("unlisted: sensor noise 2 mm", "unlisted", None, s) for s in range(args.seeds)]
+    cases += [(f"unlisted: {name}", "unlisted", None, s) for name in UNLISTED for s in range(args.seeds)]
     chosen = list(enumerate(cases))  # a case's index fixes its data seed, whichever cases run
     if args.only:
         keep = {x.strip() for x in args.only.split(",")}
@@ -92,13 +103,14 @@ def main() -> None:
         for n, (k, (truth, amp, value, seed)) in enumerate(chosen):
             effects = {truth: value} if value is not None else {}
             path = Path(tmp) / f"case{k}.h5"
-            write_measurements(material, effects, args.episodes, args.pushes, 5000 + 37 * k + seed, path,
+            write_measurements(material, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
                                workers=args.workers, tool_speed=speeds, progress=False)
             with EpisodeReader(path) as reader:
                 episodes = list(reader)
             if amp == "unlisted":
-                episodes = noisy(episodes, 0.002, seed)
-            result = diagnose(material, episodes, null, config)
+                episodes = UNLISTED[truth.removeprefix("unlisted: ")](episodes, seed)
+            against = simulated_null(args.seed_base + NULL_OFFSET + 1 + seed) if amp == "control" else null
+            result = diagnose(material, episodes, against, config)
             ranked = [c.effect for c in result.probe.candidates]
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
@@ -108,7 +120,8 @@ def main() -> None:
                   f"{result.answer}; ranking {', '.join(ranked)}; fitted {fitted:.3g} "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     names = list(material.effects)
-    print(f"\n{material.name}: {args.episodes} objects x {args.pushes} pushes per file, {args.seeds} seeds, tool speed "
+    print(f"\n{material.name}: seed base {args.seed_base}{' (the tuning base)' if args.seed_base == TUNING_BASE else ''}; "
+          f"{args.episodes} objects x {args.pushes} pushes per file, {args.seeds} seeds, {args.controls} controls, tool speed "
           f"{material.interaction.tool_speed} m/s; {time.perf_counter() - started:.0f} s in all")
     print("\nconfusion (rows: hidden effect and amplitude; columns: answer)")
     print(f"{'':28s}" + "".join(f"{n[:12]:>13s}" for n in [*names, "none"]))
@@ -143,8 +156,16 @@ def main() -> None:
               f"{np.mean([r['answer'] == 'none' for r in sub]):.0%} of {len(sub)}, the pair reported in {told:.0%}")
     controls = [r for r in rows if r["amplitude"] == "control"]
     unlisted = [r for r in rows if r["amplitude"] == "unlisted"]
-    print(f"\nfalse alarms on controls: {np.mean([r['answer'] != 'none' for r in controls]):.0%} of {len(controls)}")
-    print(f"unlisted effect answered none: {np.mean([r['answer'] == 'none' for r in unlisted]):.0%} of {len(unlisted)}")
+    if controls:
+        alarms = sum(r["answer"] != "none" for r in controls)
+        print(f"\nfalse alarms on controls (each against its own null): {alarms} of {len(controls)} "
+              f"({alarms / len(controls):.0%}; exact 95% upper bound {rate_upper_bound(alarms, len(controls)):.1%})")
+    for name in UNLISTED:
+        sub = [r for r in unlisted if r["truth"] == f"unlisted: {name}"]
+        if sub:
+            wrong = Counter(r["answer"] for r in sub if r["answer"] != "none")
+            print(f"unlisted {name}: answered none in {sum(r['answer'] == 'none' for r in sub)} of {len(sub)}"
+                  + (f"; named {dict(wrong)}" if wrong else ""))
     if args.out:
         Path(args.out).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1, default=float))
     pairs = Counter(p for r in rows for p in r["confusions"])

@@ -63,3 +63,17 @@ def test_mse_of_corresponding_points():
     x = torch.zeros(4, 3)
     y = torch.tensor([[1.0, 0, 0], [0, 2.0, 0], [0, 0, 0], [0, 0, 1.0]])
     assert float(mse(x, y)) == pytest.approx((1 + 4 + 0 + 1) / 4)
+
+
+def test_rate_upper_bound_is_the_exact_one_sided_binomial_bound():
+    from scipy.stats import binomtest
+
+    from adaptigraph.metrics import rate_upper_bound
+
+    assert rate_upper_bound(0, 20) == pytest.approx(1 - 0.05 ** (1 / 20))  # closed form with no events: 13.9%
+    for k, n in ((1, 20), (3, 25), (7, 50)):
+        exact = binomtest(k, n, alternative="less").proportion_ci(confidence_level=0.95, method="exact").high
+        assert rate_upper_bound(k, n) == pytest.approx(exact, rel=1e-9)
+    assert rate_upper_bound(5, 5) == 1.0
+    with pytest.raises(ValueError, match="3 events in 2 trials"):
+        rate_upper_bound(3, 2)

@@ -1,0 +1,61 @@
+"""Sensor models: what a rig's measurement does to the object's points that no simulator effect does.
+
+Each takes episodes and returns new ones (the input is left as it was); the tool's track is left
+exact, as a rig's tool pose comes from the robot, not the camera. They give the discovery benchmark
+its mismatch cases that are on no effect list: i.i.d. noise, a calibration offset or scale error,
+and another sampling of the object (a different particle count along a rope).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from adaptigraph.episodes import Episode, Push
+
+
+def _each_push(episodes: Sequence[Episode], change: Callable[[Push], np.ndarray]) -> list[Episode]:
+    return [dataclasses.replace(e, pushes=tuple(dataclasses.replace(p, object=change(p).astype(np.float32))
+                                                for p in e.pushes)) for e in episodes]
+
+
+def with_noise(episodes: Sequence[Episode], sigma: float, seed: int) -> list[Episode]:
+    """Independent Gaussian noise of `sigma` m on every coordinate of every point and frame."""
+    rng = np.random.default_rng(seed)
+    return _each_push(episodes, lambda p: p.object + rng.normal(scale=sigma, size=p.object.shape))
+
+
+def with_offset(episodes: Sequence[Episode], offset: Sequence[float]) -> list[Episode]:
+    """Every object point moved by `offset` (m, [3]): a camera-to-robot calibration off by a translation."""
+    shift = np.asarray(offset, np.float64)
+    if shift.shape != (3,):
+        raise ValueError(f"offset {offset!r}: expected 3 numbers (m)")
+    return _each_push(episodes, lambda p: p.object + shift)
+
+
+def with_scale(episodes: Sequence[Episode], factor: float) -> list[Episode]:
+    """Object points' table-plane coordinates scaled by `factor` about the world origin (a camera's scale
+    error); heights are kept, so the object stays on the table."""
+    if not np.isfinite(factor) or factor <= 0:
+        raise ValueError(f"scale factor {factor!r}: must be a positive number")
+    scale = np.array([factor, factor, 1.0])
+    return _each_push(episodes, lambda p: p.object * scale)
+
+
+def resample_curve(points: np.ndarray, count: int) -> np.ndarray:
+    """[N, 3] points ordered along a curve -> [count, 3] points at equal arc-length steps, ends kept."""
+    if count < 2:
+        raise ValueError(f"count {count}: a curve needs at least 2 points")
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    at = np.linspace(0.0, arc[-1], count)
+    return np.stack([np.interp(at, arc, points[:, d]) for d in range(points.shape[1])], axis=1)
+
+
+def resampled_along(episodes: Sequence[Episode], count: int) -> list[Episode]:
+    """Objects whose points are ordered along a curve (a rope's particles) sampled by `count` points at
+    equal arc-length steps in every frame: another particle count and spacing than the simulator's. The
+    i-th point is the same arc-length fraction in every frame (correspondence as the input's)."""
+    return _each_push(episodes, lambda p: np.stack([resample_curve(np.asarray(f, np.float64), count)
+                                                    for f in p.object]))

@@ -1,0 +1,57 @@
+"""Sensor models against hand-computed cases: noise, offset, scale, resampling along a curve."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from adaptigraph.discovery.sensors import resample_curve, resampled_along, with_noise, with_offset, with_scale
+from adaptigraph.episodes import Episode, Push
+
+
+def episode(points: np.ndarray) -> Episode:
+    frames = np.stack([points, points + [0.01, 0.0, 0.0]]).astype(np.float32)  # [2, N, 3]
+    tool = np.zeros((2, 1, 3), np.float32)
+    push = Push(object=frames, tool=tool, time=np.array([0.0, 0.1], np.float32),
+                action=np.zeros(4, np.float32), correspondence=True)
+    return Episode(name="000000", tool="stick", tool_radius=0.01, pushes=(push,))
+
+
+def straight(n: int) -> np.ndarray:
+    return np.stack([np.linspace(0.0, 0.3, n), np.zeros(n), np.full(n, 0.005)], axis=1)
+
+
+def test_resampling_a_polyline_keeps_its_ends_and_spaces_points_equally_by_arc_length():
+    bent = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.2, 0.0]])  # arc length 0.3
+    out = resample_curve(bent, 4)
+    np.testing.assert_allclose(out, [[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0.1, 0.2, 0]], atol=1e-12)
+    with pytest.raises(ValueError, match="at least 2"):
+        resample_curve(bent, 1)
+
+
+def test_another_particle_count_samples_the_same_rope_in_every_frame():
+    source = [episode(straight(30))]
+    out = resampled_along(source, 45)
+    obj = out[0].pushes[0].object
+    assert obj.shape == (2, 45, 3) and obj.dtype == np.float32
+    np.testing.assert_allclose(obj[1] - obj[0], np.tile([0.01, 0.0, 0.0], (45, 1)), atol=1e-6)
+    np.testing.assert_allclose(np.diff(obj[0, :, 0]), 0.3 / 44, atol=1e-6)
+    assert source[0].pushes[0].object.shape == (2, 30, 3)  # the input is left as it was
+
+
+def test_offset_and_scale_move_object_points_only_and_noise_has_its_sigma():
+    source = [episode(straight(30))]
+    moved = with_offset(source, (0.003, -0.002, 0.0))[0].pushes[0]
+    np.testing.assert_allclose(moved.object - source[0].pushes[0].object, np.broadcast_to([0.003, -0.002, 0.0],
+                                                                                          (2, 30, 3)), atol=1e-7)
+    np.testing.assert_array_equal(moved.tool, source[0].pushes[0].tool)
+    scaled = with_scale(source, 1.03)[0].pushes[0].object
+    np.testing.assert_allclose(scaled[..., :2], 1.03 * source[0].pushes[0].object[..., :2], rtol=1e-6)
+    np.testing.assert_array_equal(scaled[..., 2], source[0].pushes[0].object[..., 2])
+    big = [dataclasses.replace(source[0], pushes=(dataclasses.replace(source[0].pushes[0],
+                                                                      object=np.zeros((50, 400, 3), np.float32)),))]
+    noisy = with_noise(big, 0.002, seed=1)[0].pushes[0].object
+    assert np.std(noisy) == pytest.approx(0.002, rel=0.02)
+    np.testing.assert_array_equal(noisy, with_noise(big, 0.002, seed=1)[0].pushes[0].object)  # same seed, same bytes
+    with pytest.raises(ValueError, match="positive"):
+        with_scale(source, 0.0)
