@@ -1,11 +1,12 @@
 """Benchmark: the whole discover loop at a profile, against an oracle trained with the hidden effect known.
 
-    python bench/bench_discover_loop.py --model REF --effect NAME=VALUE [--profile quick] [--episodes 8]
+    python bench/bench_discover_loop.py --model REF --effect NAME=VALUE [--profile quick] [--episodes 8] [--seed-base 424242]
                                         [--oracle MODEL]
 
 Simulates measurements with the hidden effect, runs `discover` (compare -> diagnose -> add -> regenerate,
-retrain -> compare) with the registry edit going to a temporary copy, trains the oracle (the same
-variant and budget on data with the effect fixed at its true value) and compares it with the same
+retrain -> compare) with the registry edit going to a temporary copy, trains the oracle (warm-started
+from the same base model for the same epochs as the model after adding, on data with the effect fixed
+at its true value: the same total training budget) and compares it with the same
 measurements. Prints the answer, the measurement rollout Chamfer before / after / oracle, the share of
 the gap to the oracle that adding the effect closed (target >= 50%), and the loop's wall time (target
 <= 20 min at quick).
@@ -28,7 +29,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--pushes", type=int, default=5)
     parser.add_argument("--estimate-pushes", type=int, default=2)
-    parser.add_argument("--seed", type=int, default=424242)
+    parser.add_argument("--seed-base", "--seed", dest="seed", type=int, default=424242,
+                        help="the measurements' data seed")
     parser.add_argument("--oracle", help="an oracle model trained before (same profile, effect fixed at its value)")
     args = parser.parse_args()
     from adaptigraph.settings import configure_environment
@@ -37,11 +39,9 @@ def main() -> None:
     from adaptigraph.discovery.measurements import parse_effect, write_measurements
     from flows.discovery import compare, discover
     from flows.generate import generate
-    from flows.models import dataset_ref, training_settings
+    from flows.models import dataset_ref, training_settings, warm_start_ref
     from registry import DEFAULT_PATH, get_material
-    from tasks.models import train_model
-
-    from tasks.models import describe_model
+    from tasks.models import describe_model, train_model
 
     material = get_material(describe_model(args.model)["datasets"][0]["material"])
     effects = parse_effect(args.effect, material)
@@ -58,15 +58,17 @@ def main() -> None:
     oracle = {"model_uri": args.oracle} if args.oracle else None
     if oracle is None:
         data = generate(material=material.name, profile=args.profile, effects=effects)
-        config, overrides = training_settings(args.profile, None, 0)
+        info = describe_model(args.model)
+        config, overrides = training_settings(args.profile, None, 0, warm=True)  # the loop's retraining budget
         config["threads"] = os.cpu_count() or 1
-        oracle = train_model(datasets=[dataset_ref(data)], variant="ours", profile=args.profile, train_config=config,
-                             overrides=overrides)
+        oracle = train_model(datasets=[dataset_ref(data)], variant=info["variant"], profile=args.profile,
+                             train_config=config, overrides=info.get("overrides", overrides),
+                             init=warm_start_ref(args.model))
     oracle_error = compare(model=oracle["model_uri"], measurements=measurements,
                            pushes=args.estimate_pushes)["summary"]["rollout_chamfer"]
     before = loop["before"]["rollout_chamfer"]
     after = loop["after"]["rollout_chamfer"] if loop["after"] else float("nan")
-    print(f"hidden {effects}; answer {loop['answer']}; ranking "
+    print(f"hidden {effects} (measurements: data seed {args.seed}); answer {loop['answer']}; ranking "
           + ", ".join(f"{r['effect']} {r['score']:+.3f}" for r in loop["ranking"]))
     print(f"measurement rollout Chamfer: before {before * 1e3:.1f} mm, after adding {after * 1e3:.1f} mm, "
           f"oracle {oracle_error * 1e3:.1f} mm; gap closed {(before - after) / (before - oracle_error):.0%} "
