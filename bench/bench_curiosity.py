@@ -1,6 +1,6 @@
 """Benchmark: estimation error after 1, 3, 5, 10 interactions, curiosity-driven vs random pushes.
 
-    python bench/bench_curiosity.py --model FILE [--objects 6] [--interactions 10] [--trials 30]
+    python bench/bench_curiosity.py --model FILE [--seed-base 10000] [--objects 6] [--interactions 10] [--trials 30]
 
 The simulator plays the world: each object is a fresh simulated rope with sampled properties.
 """
@@ -26,7 +26,8 @@ def main() -> None:
     parser.add_argument("--objects", type=int, default=6)
     parser.add_argument("--interactions", type=int, default=10)
     parser.add_argument("--trials", type=int, default=30)
-    parser.add_argument("--first-seed", type=int, default=10_000, help="objects unseen in training data")
+    parser.add_argument("--seed-base", "--first-seed", dest="first_seed", type=int, default=10_000,
+                        help="the first object's seed (objects unseen in training data)")
     args = parser.parse_args()
     torch.set_num_threads(2)
     model, _ = load_model(args.model)
@@ -34,7 +35,7 @@ def main() -> None:
     result = compare_strategies(model, get_material(args.material),
                                 list(range(args.first_seed, args.first_seed + args.objects)), args.interactions,
                                 SearchConfig(trials=args.trials), CuriosityConfig())
-    print(f"{args.objects} objects, {args.interactions} interactions, {args.trials} trials per estimate, "
+    print(f"seed base {args.first_seed}: {args.objects} objects, {args.interactions} interactions, {args.trials} trials per estimate, "
           f"{time.perf_counter() - start:.0f} s")
     for strategy, r in result.items():
         picks = [k for k in (1, 3, 5, 10) if k <= args.interactions]

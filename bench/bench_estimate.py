@@ -4,7 +4,8 @@
 
 Without --data, the objects are the test split of the model's own training data set (never trained
 on). Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the
-file carries true properties (goal at the quick profile: Spearman >= 0.9 over >= 20 objects).
+file carries true properties (goal at the quick profile: Spearman >= 0.9 over >= 20 objects). The
+seed base is the data's: the accuracy figures on fresh seeds come from bench_ordering.py.
 """
 
 from __future__ import annotations

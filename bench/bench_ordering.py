@@ -1,6 +1,6 @@
 """Benchmark: the paper's ordering over training seeds, and adaptation per stiffness bin.
 
-    python bench/bench_ordering.py [--data-seed 1] [--seeds 3] [--profile quick] [--pushes 3] [--out FILE]
+    python bench/bench_ordering.py [--seed-base 1] [--seeds 3] [--profile quick] [--pushes 3] [--out FILE]
 
 Runs the main job (`adaptigraph demo --seed DATA_SEED --seeds SEEDS --json`: data, ours and Separate
 GNN at SEEDS training seeds, two at a time, the held-out comparison pooled over seeds), then estimates
@@ -30,7 +30,8 @@ import torch
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data-seed", type=int, default=1, help="data seed, also the first training seed")
+    parser.add_argument("--seed-base", "--data-seed", dest="data_seed", type=int, default=1,
+                        help="data seed, also the first training seed (0 is the tuning base: report another)")
     parser.add_argument("--seeds", type=int, default=3, help="training seeds")
     parser.add_argument("--profile", default="quick")
     parser.add_argument("--pushes", type=int, default=3, help="estimation pushes per object (the rest check it)")
