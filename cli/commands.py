@@ -75,6 +75,11 @@ def cmd_train(args: argparse.Namespace) -> dict:
         raise UsageError(f"--variant {args.variant!r}: choose one of {', '.join(VARIANTS)}")
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs {args.epochs}: must be at least 1")
+    if args.init_from:
+        from adaptigraph.dynamics.io import load_model
+        from tasks.tracking import resolve_model
+
+        load_model(resolve_model(args.init_from))  # fail fast on a bad reference or file, before Prefect starts
     start_flows()
     from flows.models import train
 

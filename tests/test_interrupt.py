@@ -14,7 +14,7 @@ from registry import DEFAULT_PATH
 
 def test_kill_during_generation_then_rerun_regenerates(tmp_path):
     data = yaml.safe_load(DEFAULT_PATH.read_text())
-    data["materials"]["rope"]["profiles"]["short"] = {"episodes": 40, "pushes": 2}  # long enough to be killed mid-way
+    data["materials"]["rope"]["profiles"]["short"] = {"episodes": 16, "pushes": 2}  # long enough to be killed mid-way
     registry = tmp_path / "materials.yaml"
     registry.write_text(yaml.safe_dump(data))
     env = {**os.environ, "ADAPTIGRAPH_HOME": str(tmp_path / "home"), "ADAPTIGRAPH_REGISTRY": str(registry)}

@@ -45,6 +45,7 @@ def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(nul
     assert abs(best.value - 1.4) <= 0.25 * 1.4, best.value
 
 
+@pytest.mark.slow  # a minute; bench/bench_discovery.py measures damping at both amplitudes over 5 seeds
 def test_a_hidden_damping_ranks_first_is_named_and_its_value_is_found(null, tmp_path):
     """18.1 /s is five coarse steps from the default (1 /s) where the base's φ puts the coarse best; it
     was found at 12.5 until the refits' φ came within 1/8 of a grid step (the benchmark's 5 seeds: 16.7-19.2)."""

@@ -357,7 +357,7 @@ def test_a_warm_start_predicts_what_its_base_predicts_until_it_trains():
     scratch = train(tilted, config, pushes[:5], pushes[5:], progress=False)
     assert warm.model.config.normalization == base.config.normalization
     assert warm.history[0]["train_loss"] < scratch.history[0]["train_loss"]
-    with torch.no_grad():  # it learned to use the new input
+    with torch.no_grad():  # the new input's weights, zero at the start, are trained (not frozen)
         column = warm.model.node_feature_names().index("property:rope.table_tilt")
         assert warm.model.network.node_encoder[0].weight[:, column].abs().max() > 0
 
