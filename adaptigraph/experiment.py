@@ -214,3 +214,28 @@ def resolve_paths(spec: ExperimentSpec, folder: Path) -> ExperimentSpec:
             raise SpecError(f"spec: discovery.measurements.{i}.path: no such file {str(p)!r}")
         found.append(Measurement(path=str(p)))
     return spec.model_copy(update={"discovery": spec.discovery.model_copy(update={"measurements": found})})
+
+
+def training_settings_of(spec: ExperimentSpec, seed: int) -> tuple[dict, dict]:
+    """The spec's training settings at `seed`: its profile's budget and model size, with the values the
+    spec's `training` section sets (epochs, batch size, learning rate, model size) in their place."""
+    from adaptigraph.dynamics.config import training_settings
+
+    t = spec.training
+    train_config, overrides = training_settings(spec.profile, t.epochs, seed)
+    train_config.update({k: v for k, v in (("batch_size", t.batch_size), ("learning_rate", t.learning_rate))
+                         if v is not None})
+    overrides.update({k: v for k, v in t.model.model_dump().items() if v is not None})
+    return train_config, overrides
+
+
+def measurements_of(spec: ExperimentSpec, material: str) -> list[Measurement]:
+    """The spec's measurement files of `material` (the material each file declares)."""
+    from adaptigraph.episodes import EpisodeReader
+
+    out = []
+    for m in spec.discovery.measurements:
+        with EpisodeReader(m.path) as reader:
+            if reader.material == material:
+                out.append(m)
+    return out

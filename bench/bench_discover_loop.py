@@ -39,7 +39,8 @@ def main() -> None:
     from adaptigraph.discovery.measurements import parse_effect, write_measurements
     from flows.discovery import compare, discover
     from flows.generate import generate
-    from flows.models import dataset_ref, training_settings, warm_start_ref
+    from adaptigraph.dynamics.config import training_settings
+    from flows.models import dataset_ref, warm_start_ref
     from registry import DEFAULT_PATH, get_material
     from tasks.models import describe_model, train_model
 

@@ -9,8 +9,9 @@ from pathlib import Path
 
 from prefect import flow
 
+from adaptigraph.dynamics.config import training_settings
 from adaptigraph.hashing import file_sha256
-from flows.models import training_settings, warm_start_ref
+from flows.models import warm_start_ref
 from tasks.discovery import (
     add_effect,
     NULL_PROBE_OBJECTS,

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 from prefect import flow
 from prefect.futures import as_completed
 
-from adaptigraph.dynamics.config import PROFILES, ModelInputError, warm_epochs
+from adaptigraph.dynamics.config import ModelInputError, training_settings
 from flows.common import cached_call, refresh_requested
 from flows.estimation import estimate
 from flows.generate import generate
@@ -25,15 +24,6 @@ ESTIMATION_PUSHES = 3  # estimate from the first three pushes, check on the last
 def dataset_ref(data: dict) -> dict:
     """The part of a data set's reference that identifies it (not whether it was a cache hit)."""
     return {k: data[k] for k in ("path", "sha256", "size", "episodes", "material", "profile", "seed")}
-
-
-def training_settings(profile: str, epochs: int | None, seed: int, warm: bool = False) -> tuple[dict, dict]:
-    """The profile's training budget and model size; `warm`: fewer epochs for a warm start."""
-    config, overrides = PROFILES.get(profile, PROFILES["quick"])
-    if not epochs and warm:
-        epochs = warm_epochs(config.epochs)
-    config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
-    return dataclasses.asdict(config), dict(overrides)
 
 
 def warm_start_ref(model: str) -> dict:

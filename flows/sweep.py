@@ -22,19 +22,14 @@ from adaptigraph.experiment import (
     downstream_of,
     load_spec,
     parse_spec,
+    measurements_of,
     resolve_paths,
+    training_settings_of,
     upstream_of,
 )
 from flows.common import cached_call, refreshing
 from flows.generate import generation_args
-from flows.models import (
-    SIDE_BY_SIDE,
-    baseline_variants,
-    dataset_ref,
-    evaluate_over_seeds,
-    train_variants,
-    training_settings,
-)
+from flows.models import SIDE_BY_SIDE, baseline_variants, dataset_ref, evaluate_over_seeds, train_variants
 from tasks.data import generate_data, reference_ok
 from tasks.tracking import Lineage, ParentRun
 
@@ -139,15 +134,6 @@ def _on_cluster() -> bool:
     return ctx is not None and type(ctx.task_runner).__name__ == "DaskTaskRunner"
 
 
-def _training(spec: ExperimentSpec, seed: int) -> tuple[dict, dict]:
-    train_config, overrides = training_settings(spec.profile, spec.training.epochs, seed)
-    t = spec.training
-    train_config.update({k: v for k, v in (("batch_size", t.batch_size), ("learning_rate", t.learning_rate))
-                         if v is not None})
-    overrides.update({k: v for k, v in t.model.model_dump().items() if v is not None})
-    return train_config, overrides
-
-
 def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[str], tracking: dict,
                    lineage: Lineage) -> dict:
     from flows.estimation import estimate_file
@@ -161,7 +147,7 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
     if "train" not in stages:
         return out
     dataset = dataset_ref(data)
-    train_config, overrides = _training(spec, seed)
+    train_config, overrides = training_settings_of(spec, seed)
     wanted = list(spec.training.variants)
     if "evaluate" in stages:
         wanted += [v for v in baseline_variants([dataset]) if v not in wanted]
@@ -193,14 +179,10 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
 def _discover(spec: ExperimentSpec, material: str, model_uri: str, seed: int, tracking: dict,
               lineage: Lineage) -> dict:
     """Compare / diagnose (or the whole discover loop) for each of the spec's measurement files of `material`."""
-    from adaptigraph.episodes import EpisodeReader
     from flows.discovery import compare, diagnose, discover
 
     d, out = spec.discovery, {}
-    for m in d.measurements:
-        with EpisodeReader(m.path) as reader:
-            if reader.material != material:
-                continue
+    for m in measurements_of(spec, material):
         name = Path(m.path).name
         common = dict(model=model_uri, measurements=m.path, pushes=d.pushes, trials=d.trials, seed=seed)
         if d.mode == "compare":

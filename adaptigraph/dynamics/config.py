@@ -159,3 +159,12 @@ def warm_epochs(epochs: int) -> int:
     """The epochs of a warm start for a profile of `epochs` epochs."""
     return max(1, math.ceil(WARM_START_EPOCHS * epochs))
 
+
+def training_settings(profile: str, epochs: int | None, seed: int, warm: bool = False) -> tuple[dict, dict]:
+    """The profile's training budget and model size as plain dicts (TrainConfig fields, model overrides);
+    `epochs` overrides the budget; `warm`: fewer epochs for a warm start (`warm_epochs`)."""
+    config, overrides = PROFILES.get(profile, PROFILES["quick"])
+    if not epochs and warm:
+        epochs = warm_epochs(config.epochs)
+    config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
+    return dataclasses.asdict(config), dict(overrides)

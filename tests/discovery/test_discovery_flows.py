@@ -176,7 +176,7 @@ def test_compare_rejects_measurements_made_with_another_tool(setup, tmp_path, ca
 
 def test_a_warm_start_trains_a_share_of_the_profiles_epochs_unless_told():
     from adaptigraph.dynamics.config import PROFILES, WARM_START_EPOCHS
-    from flows.models import training_settings
+    from adaptigraph.dynamics.config import training_settings
 
     full = PROFILES["quick"][0].epochs
     assert training_settings("quick", None, 0)[0]["epochs"] == full

@@ -85,3 +85,37 @@ def test_defaults_fill_a_minimal_spec():
     spec = parse_spec(dict(BASE))
     assert spec.seeds == [0] and spec.training.variants == ["ours", "separate_gnn"]
     assert spec.stages == ["generate", "train", "evaluate", "estimate"] and spec.estimation.trials == 50
+
+
+def test_training_settings_take_the_profile_budget_with_the_spec_values_in_place():
+    from adaptigraph.dynamics.config import PROFILES
+    from adaptigraph.experiment import training_settings_of
+
+    config, overrides = training_settings_of(parse_spec(dict(BASE)), seed=7)
+    profile, sizes = PROFILES["tiny"]
+    assert config["epochs"] == profile.epochs and config["seed"] == 7 and overrides == dict(sizes)
+    spec = parse_spec({**BASE, "training": {"epochs": 3, "batch_size": 5, "learning_rate": 0.01,
+                                            "model": {"hidden": 24}}})
+    config, overrides = training_settings_of(spec, seed=0)
+    assert (config["epochs"], config["batch_size"], config["learning_rate"]) == (3, 5, 0.01)
+    assert overrides == {**dict(sizes), "hidden": 24}
+
+
+def test_measurements_of_a_material_are_the_files_that_declare_it(tmp_path):
+    import numpy as np
+
+    from adaptigraph.episodes import Episode, EpisodeWriter, Push
+    from adaptigraph.experiment import measurements_of
+
+    line = np.stack([np.linspace(0.0, 0.3, 20), np.zeros(20), np.full(20, 0.005)], axis=1)
+    push = Push(object=np.stack([line, line]).astype(np.float32), tool=np.zeros((2, 1, 3), np.float32),
+                time=np.array([0.0, 0.1], np.float32), action=np.zeros(4, np.float32), correspondence=True)
+    paths = {}
+    for material in ("rope", "cloth"):
+        paths[material] = str(tmp_path / f"{material}.h5")
+        with EpisodeWriter(paths[material], material, "measured/x") as writer:
+            writer.write(Episode(name="000000", tool="stick", tool_radius=0.01, pushes=(push,)))
+    spec = parse_spec({**BASE, "stages": ["generate", "train", "discover"],
+                       "discovery": {"measurements": [{"path": paths["cloth"]}, {"path": paths["rope"]}]}})
+    assert [m.path for m in measurements_of(spec, "rope")] == [paths["rope"]]
+    assert [m.path for m in measurements_of(spec, "cloth")] == [paths["cloth"]]
