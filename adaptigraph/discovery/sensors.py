@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from adaptigraph.episodes import Episode, Push
+from adaptigraph.pointcloud import order_chain, resample_polyline
 
 
 def _each_push(episodes: Sequence[Episode], change: Callable[[Push], np.ndarray]) -> list[Episode]:
@@ -44,18 +45,16 @@ def with_scale(episodes: Sequence[Episode], factor: float) -> list[Episode]:
     return _each_push(episodes, lambda p: p.object * scale)
 
 
-def resample_curve(points: np.ndarray, count: int) -> np.ndarray:
-    """[N, 3] points ordered along a curve -> [count, 3] points at equal arc-length steps, ends kept."""
+def resampled_along(episodes: Sequence[Episode], count: int) -> list[Episode]:
+    """Ropes sampled by `count` points at equal arc-length steps along the polyline through their points,
+    ordered along the rope in each push's first frame (`order_chain`) and kept in that order in its later
+    frames: another particle count and spacing than the simulator's. With correspondence, point i is the
+    same fraction of the rope's length in every frame."""
     if count < 2:
         raise ValueError(f"count {count}: a curve needs at least 2 points")
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-    at = np.linspace(0.0, arc[-1], count)
-    return np.stack([np.interp(at, arc, points[:, d]) for d in range(points.shape[1])], axis=1)
 
+    def resample(p: Push) -> np.ndarray:
+        order = order_chain(np.asarray(p.object[0], np.float64))
+        return np.stack([resample_polyline(np.asarray(f, np.float64)[order], count) for f in p.object])
 
-def resampled_along(episodes: Sequence[Episode], count: int) -> list[Episode]:
-    """Objects whose points are ordered along a curve (a rope's particles) sampled by `count` points at
-    equal arc-length steps in every frame: another particle count and spacing than the simulator's. The
-    i-th point is the same arc-length fraction in every frame (correspondence as the input's)."""
-    return _each_push(episodes, lambda p: np.stack([resample_curve(np.asarray(f, np.float64), count)
-                                                    for f in p.object]))
+    return _each_push(episodes, resample)

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from adaptigraph.discovery.sensors import resample_curve, resampled_along, with_noise, with_offset, with_scale
+from adaptigraph.discovery.sensors import resampled_along, with_noise, with_offset, with_scale
 from adaptigraph.episodes import Episode, Push
 
 
@@ -21,21 +21,16 @@ def straight(n: int) -> np.ndarray:
     return np.stack([np.linspace(0.0, 0.3, n), np.zeros(n), np.full(n, 0.005)], axis=1)
 
 
-def test_resampling_a_polyline_keeps_its_ends_and_spaces_points_equally_by_arc_length():
-    bent = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.2, 0.0]])  # arc length 0.3
-    out = resample_curve(bent, 4)
-    np.testing.assert_allclose(out, [[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0.1, 0.2, 0]], atol=1e-12)
-    with pytest.raises(ValueError, match="at least 2"):
-        resample_curve(bent, 1)
-
-
 def test_another_particle_count_samples_the_same_rope_in_every_frame():
-    source = [episode(straight(30))]
+    shuffled = straight(30)[np.random.default_rng(0).permutation(30)]  # recorded points come in no order
+    source = [episode(shuffled)]
     out = resampled_along(source, 45)
     obj = out[0].pushes[0].object
     assert obj.shape == (2, 45, 3) and obj.dtype == np.float32
     np.testing.assert_allclose(obj[1] - obj[0], np.tile([0.01, 0.0, 0.0], (45, 1)), atol=1e-6)
-    np.testing.assert_allclose(np.diff(obj[0, :, 0]), 0.3 / 44, atol=1e-6)
+    np.testing.assert_allclose(np.abs(np.diff(obj[0, :, 0])), 0.3 / 44, atol=1e-6)  # equal steps, end to end
+    with pytest.raises(ValueError, match="at least 2"):
+        resampled_along(source, 1)
     assert source[0].pushes[0].object.shape == (2, 30, 3)  # the input is left as it was
 
 
