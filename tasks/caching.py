@@ -1,4 +1,5 @@
-"""Cache policies whose keys cover the library code a task calls (TASK_SOURCE sees only the task)."""
+"""Cache policies whose keys cover the library code a task calls (TASK_SOURCE sees only the task) and
+the registry declarations it reads (a material's graph or steps decide the model it trains)."""
 
 from __future__ import annotations
 
@@ -29,3 +30,20 @@ def code_policy(*modules: str, ignore: tuple[str, ...] = ()) -> CachePolicy:
     for name in ignore:
         inputs = inputs - name
     return inputs + TASK_SOURCE + CacheKeyFnPolicy(cache_key_fn=lambda *_: code_digest(*modules))
+
+
+def material_declarations(names) -> str:
+    """sha256 over the registry's declarations of the materials `names` (the registry in effect now:
+    $ADAPTIGRAPH_REGISTRY or the packaged one); other materials' entries do not enter it."""
+    from registry import get_material
+
+    digest = hashlib.sha256()
+    for name in sorted(set(names)):
+        digest.update(get_material(name).model_dump_json().encode())
+    return digest.hexdigest()
+
+
+def datasets_materials_policy(parameter: str = "datasets") -> CachePolicy:
+    """A key part over the registry declarations of the materials of the data sets in `parameter`."""
+    return CacheKeyFnPolicy(cache_key_fn=lambda _ctx, params: material_declarations(
+        d["material"] for d in params[parameter]))

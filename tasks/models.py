@@ -12,7 +12,7 @@ from prefect import task
 
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
-from tasks.caching import code_digest, code_policy
+from tasks.caching import code_digest, code_policy, datasets_materials_policy
 from tasks import figures  # the module, not its lock: tasks are pickled for Dask workers
 from tasks.progress import stage_logger
 from tasks.tracking import flat, log_json, register, results_file, run_place, write_json
@@ -53,8 +53,8 @@ def describe_model(model: str) -> dict:
     return extra
 
 
-@task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress", "tracking")),
-      persist_result=True, result_serializer="json")
+@task(name="train_model", cache_policy=code_policy(*MODEL_CODE, ignore=("progress", "tracking"))
+      + datasets_materials_policy(), persist_result=True, result_serializer="json")
 def train_model(datasets: list[dict], variant: str, profile: str, train_config: dict, overrides: dict,
                 progress: bool = True, tracking: dict | None = None, init: dict | None = None) -> dict:
     """Train one variant on the data sets; returns {model_uri, run_id, path, variant, materials}.

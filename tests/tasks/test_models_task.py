@@ -67,3 +67,22 @@ def test_evaluation_compares_the_paper_methods_over_training_seeds_in_child_runs
     assert any(a.startswith("comparison-seeds-") and a.endswith(".png") for a in artifacts)
     with open(result["plot"], "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_change_to_the_materials_graph_in_the_registry_retrains(trained, tmp_path, monkeypatch):
+    """The registry's graph and steps sections build the model: a change there is a new model, while the
+    data (whose simulation they do not touch) stay cached."""
+    import yaml
+
+    from registry import DEFAULT_PATH
+
+    data = yaml.safe_load(DEFAULT_PATH.read_text())
+    data["materials"]["rope"]["graph"]["object_neighbours"] += 1
+    registry = tmp_path / "materials.yaml"
+    registry.write_text(yaml.safe_dump(data))
+    monkeypatch.setenv("ADAPTIGRAPH_REGISTRY", str(registry))
+    changed = train(material="rope", profile="tiny", seed=5, progress=False)
+    assert changed["cache_hit"] is False and changed["model_uri"] != trained["model_uri"]
+    assert changed["dataset"]["sha256"] == trained["dataset"]["sha256"]
+    model, _ = load_model(changed["path"])
+    assert model.config.material("rope").object_neighbours == data["materials"]["rope"]["graph"]["object_neighbours"]
