@@ -3,7 +3,8 @@
 Each takes episodes and returns new ones (the input is left as it was); the tool's track is left
 exact, as a rig's tool pose comes from the robot, not the camera. They give the discovery benchmark
 its mismatch cases that are on no effect list: i.i.d. noise, a calibration offset or scale error,
-and another sampling of the object (a different particle count along a rope).
+another sampling of the object (a different particle count along a rope), points the sensor misses,
+and point clouds without correspondence.
 """
 
 from __future__ import annotations
@@ -58,3 +59,30 @@ def resampled_along(episodes: Sequence[Episode], count: int) -> list[Episode]:
         return np.stack([resample_polyline(np.asarray(f, np.float64)[order], count) for f in p.object])
 
     return _each_push(episodes, resample)
+
+
+def with_dropped_points(episodes: Sequence[Episode], share: float, seed: int) -> list[Episode]:
+    """Each push keeps a random (1 - `share`) of its points, the same ones in every frame (an occluded
+    or out-of-view part of the object); at least one point stays."""
+    if not 0 <= share < 1:
+        raise ValueError(f"dropped share {share!r}: must be in [0, 1)")
+    rng = np.random.default_rng(seed)
+
+    def drop(p: Push) -> np.ndarray:
+        n = p.object.shape[1]
+        keep = np.sort(rng.permutation(n)[:max(1, round(n * (1 - share)))])
+        return p.object[:, keep]
+
+    return _each_push(episodes, drop)
+
+
+def without_correspondence(episodes: Sequence[Episode], seed: int) -> list[Episode]:
+    """Every frame's points in a random order of its own (a point cloud from a depth camera): the
+    pushes are marked `correspondence=False`."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for e in episodes:
+        pushes = tuple(dataclasses.replace(p, object=np.stack([f[rng.permutation(len(f))] for f in p.object]),
+                                           correspondence=False) for p in e.pushes)
+        out.append(dataclasses.replace(e, pushes=pushes))
+    return out

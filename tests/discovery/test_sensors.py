@@ -1,11 +1,18 @@
-"""Sensor models against hand-computed cases: noise, offset, scale, resampling along a curve."""
+"""Sensor models against hand-computed cases: noise, offset, scale, resampling, dropped points, shuffles."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from adaptigraph.discovery.sensors import resampled_along, with_noise, with_offset, with_scale
+from adaptigraph.discovery.sensors import (
+    resampled_along,
+    with_dropped_points,
+    with_noise,
+    with_offset,
+    with_scale,
+    without_correspondence,
+)
 from adaptigraph.episodes import Episode, Push
 
 
@@ -50,3 +57,18 @@ def test_offset_and_scale_move_object_points_only_and_noise_has_its_sigma():
     np.testing.assert_array_equal(noisy, with_noise(big, 0.002, seed=1)[0].pushes[0].object)  # same seed, same bytes
     with pytest.raises(ValueError, match="positive"):
         with_scale(source, 0.0)
+
+
+def test_dropped_points_are_the_same_in_every_frame_and_shuffled_clouds_lose_correspondence():
+    source = [episode(straight(30))]
+    kept = with_dropped_points(source, 0.3, seed=2)[0].pushes[0]
+    assert kept.object.shape == (2, 21, 3)
+    np.testing.assert_allclose(kept.object[1] - kept.object[0], np.tile([0.01, 0.0, 0.0], (21, 1)), atol=1e-6)
+    assert {tuple(np.round(q, 6)) for q in kept.object[0]} <= {tuple(np.round(q, 6)) for q in source[0].pushes[0].object[0]}
+    cloud = without_correspondence(source, seed=3)[0].pushes[0]
+    assert cloud.correspondence is False and cloud.object.shape == (2, 30, 3)
+    for f in range(2):  # the same points, in another order
+        np.testing.assert_array_equal(np.sort(cloud.object[f], axis=0), np.sort(source[0].pushes[0].object[f], axis=0))
+    assert not np.array_equal(cloud.object[0], source[0].pushes[0].object[0])
+    with pytest.raises(ValueError, match=r"\[0, 1\)"):
+        with_dropped_points(source, 1.0, seed=0)
