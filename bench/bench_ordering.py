@@ -2,7 +2,7 @@
 
     python bench/bench_ordering.py [--seed-base 1] [--seeds 3] [--profile quick] [--pushes 3] [--out FILE]
 
-Runs the main job (`adaptigraph demo --seed DATA_SEED --seeds SEEDS --json`: data, ours and Separate
+Runs the main job (unless --results names its pooled comparison from before) (`adaptigraph demo --seed DATA_SEED --seeds SEEDS --json`: data, ours and Separate
 GNN at SEEDS training seeds, two at a time, the held-out comparison pooled over seeds), then estimates
 the stiffness of every held-out rope of that data set (never trained on) from its first PUSHES pushes
 with each seed's model and checks the estimate on its other pushes. Prints the pooled table, per
@@ -37,14 +37,20 @@ def main() -> None:
     parser.add_argument("--pushes", type=int, default=3, help="estimation pushes per object (the rest check it)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", help="write every figure as JSON here")
+    parser.add_argument("--results", metavar="FILE",
+                        help="the pooled comparison (results/comparison-seeds-*.json) of a demo run before: "
+                             "estimate with its models instead of running the demo")
     args = parser.parse_args()
     started = time.perf_counter()
-    demo = subprocess.run([sys.executable, "-m", "cli", "demo", "--profile", args.profile, "--seed",
-                           str(args.data_seed), "--seeds", str(args.seeds), "--json"],
-                          stdout=subprocess.PIPE, check=True, text=True)
-    result = json.loads(demo.stdout)
-    trained = time.perf_counter() - started
-    pooled = json.loads(Path(result["evaluate"]["results"]).read_text())
+    if args.results:
+        pooled, trained = json.loads(Path(args.results).read_text()), None
+    else:
+        demo = subprocess.run([sys.executable, "-m", "cli", "demo", "--profile", args.profile, "--seed",
+                               str(args.data_seed), "--seeds", str(args.seeds), "--json"],
+                              stdout=subprocess.PIPE, check=True, text=True)
+        result = json.loads(demo.stdout)
+        trained = time.perf_counter() - started
+        pooled = json.loads(Path(result["evaluate"]["results"]).read_text())
 
     from adaptigraph.dynamics import seeds as pooling
     from adaptigraph.dynamics.io import load_model

@@ -37,7 +37,8 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     return tuple(known)
 
 
-GRACE = 30.0  # s after Ctrl-C or kill before worker threads (a training, say) are cut off
+GRACE = float(os.environ.get("ADAPTIGRAPH_KILL_GRACE", "30"))  # s after Ctrl-C or kill before worker threads
+# (a training, say) are cut off
 _RESULT = {"fd": None, "lock": threading.Lock(), "interrupted": False}  # where --json writes its object, once
 
 
@@ -50,7 +51,10 @@ def _emit(payload: dict) -> None:
 
 
 def _hard_exit(code: int) -> None:
-    _emit({"error": "interrupted"})
+    try:
+        _emit({"error": "interrupted"})
+    except OSError:  # the reader has gone (its end of the pipe closed): exit all the same
+        pass
     os._exit(code)
 
 
@@ -62,10 +66,46 @@ def _terminate(signum, frame):
     if _RESULT["interrupted"]:  # Prefect re-sends SIGTERM to us after its own handler: unwind only once
         return
     _RESULT["interrupted"] = True
-    timer = threading.Timer(GRACE, _hard_exit, args=(128 + signum,))
-    timer.daemon = True
-    timer.start()
+    _arm_hard_exit(128 + signum)
     raise KeyboardInterrupt
+
+
+def _arm_hard_exit(code: int) -> None:
+    """End the process `GRACE` s from now even if worker threads still run (once)."""
+    with _RESULT["lock"]:
+        if _RESULT.get("timer") is not None:
+            return
+        _RESULT["timer"] = threading.Timer(GRACE, _hard_exit, args=(code,))
+    _RESULT["timer"].daemon = True
+    _RESULT["timer"].start()
+
+
+def _watch_signals() -> None:
+    """Arm the hard exit on SIGTERM or SIGINT whichever handler takes it: inside a flow run Prefect's own
+    handler replaces ours, and its unwinding then waits for the task threads (a training) to finish.
+    The interpreter writes every caught signal's number to the wakeup fd, handler or not (once per process)."""
+    if _RESULT.get("watcher") is not None:
+        return
+    import socket
+
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    try:
+        signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    except ValueError:  # not the main thread
+        reader.close()
+        writer.close()
+        return
+    _RESULT["watcher"] = (reader, writer)
+
+    def watch() -> None:
+        while data := reader.recv(64):
+            for signum in data:
+                if signum in (signal.SIGTERM, signal.SIGINT):
+                    _RESULT["interrupted"] = True
+                    _arm_hard_exit(128 + signum)
+
+    threading.Thread(target=watch, name="signal-watcher", daemon=True).start()
 
 
 def _interruptions() -> tuple[type[BaseException], ...]:
@@ -83,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_environment()
     signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
     signal.signal(signal.SIGINT, _terminate)
+    _watch_signals()
     # In --json mode everything but the result (Prefect and taichi logs, subprocess output) goes to stderr.
     saved_stdout = None
     if args.json:

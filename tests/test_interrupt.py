@@ -40,3 +40,31 @@ def test_kill_during_generation_then_rerun_regenerates(tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     assert result["cache_hit"] is False and os.path.isfile(result["dataset"])
     assert [p.name for p in out_dir.iterdir()] == [os.path.basename(result["dataset"])]
+
+
+def test_kill_during_training_ends_the_command_within_its_grace_even_when_its_reader_has_gone(tmp_path):
+    """Worker threads (two trainings of 400 epochs here) are cut off after the grace; the result cannot be
+    written when the caller that read stdout was killed first, and the process must end all the same."""
+    import threading
+
+    spec = tmp_path / "long.yaml"
+    spec.write_text(yaml.safe_dump({"name": "killed", "materials": ["rope"], "profile": "tiny", "seeds": [77],
+                                    "stages": ["generate", "train"],
+                                    "training": {"variants": ["ours", "separate_gnn"], "epochs": 400}}))
+    env = {**os.environ, "ADAPTIGRAPH_KILL_GRACE": "3", "ADAPTIGRAPH_HOME": str(tmp_path / "home")}
+    cmd = [sys.executable, "-m", "cli", "sweep", "--spec", str(spec), "--json"]  # two trainings, two threads
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    started = threading.Event()
+
+    def watch():
+        for line in proc.stderr:
+            if "epoch 2/400" in line:
+                started.set()
+
+    threading.Thread(target=watch, daemon=True).start()
+    assert started.wait(180), "training never started"
+    proc.stdout.close()  # the reader goes away, as a killed parent's pipe does
+    proc.send_signal(signal.SIGTERM)
+    killed = time.monotonic()
+    assert proc.wait(timeout=60) != 0
+    assert time.monotonic() - killed < 30, "the process outlived its grace"
