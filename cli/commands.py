@@ -76,10 +76,7 @@ def cmd_train(args: argparse.Namespace) -> dict:
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs {args.epochs}: must be at least 1")
     if args.init_from:
-        from adaptigraph.dynamics.io import load_model
-        from tasks.tracking import resolve_model
-
-        load_model(resolve_model(args.init_from))  # fail fast on a bad reference or file, before Prefect starts
+        _check_model(args.init_from)
     start_flows()
     from flows.models import train
 
@@ -93,17 +90,22 @@ def cmd_train(args: argparse.Namespace) -> dict:
     return out
 
 
+def _check_model(model_ref: str):
+    """Fail fast on a bad model reference or file, before Prefect starts; returns the model."""
+    from adaptigraph.dynamics.io import load_model
+    from tasks.tracking import resolve_model
+
+    return load_model(resolve_model(model_ref))[0]
+
+
 def _check_seeds(seeds: int) -> None:
     if seeds < 1:
         raise UsageError(f"--seeds: {seeds} is not a positive number of training seeds")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict:
-    from adaptigraph.dynamics.io import load_model
-    from tasks.tracking import resolve_model
-
     _check_seeds(args.seeds)
-    load_model(resolve_model(args.model))  # fail fast on a bad reference or file, before Prefect starts
+    _check_model(args.model)
     start_flows()
     from flows.models import evaluate
 
@@ -115,11 +117,9 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 
 def _check_model_and_file(model_ref: str, measurements: str):
     """Fail fast, before Prefect starts: the model resolves, the file follows the spec, materials match."""
-    from adaptigraph.dynamics.io import load_model
     from adaptigraph.episodes import validate_file
-    from tasks.tracking import resolve_model
 
-    model, _ = load_model(resolve_model(model_ref))
+    model = _check_model(model_ref)
     material = validate_file(measurements)["material"]
     model.config.material(material)
     return model, material
