@@ -251,6 +251,14 @@ def cmd_measure(args: argparse.Namespace) -> dict:
             material = material.pushed_at(speeds)
         except RegistryError as exc:  # the rule is the registry's; the flag is named here
             raise UsageError(f"--tool-speed: {exc}") from None
+    from sim import SCENES
+
+    if args.simulator is not None and args.simulator not in SCENES:
+        raise UsageError(f"--simulator {args.simulator!r}: not a registered simulator ({', '.join(sorted(SCENES))})")
+    try:
+        material = material.recorded_by(args.simulator, args.frame_rate, args.particles)
+    except RegistryError as exc:
+        raise UsageError(f"--frame-rate/--particles: {exc}") from None
     path, truth = write_measurements(material, effects, args.episodes, args.pushes, args.seed, args.out,
                                      workers=args.workers or os.cpu_count() or 1,
                                      progress=not args.no_progress)

@@ -64,6 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tool-speed", metavar="V[,V...]",
                    help="m/s of the pushes (default: the registry's); several, comma-separated: each episode's "
                         "pushes cycle through them (e.g. 0.1,0.3: slow and fast pushes tell drag from friction)")
+    p.add_argument("--simulator", help="the engine that records (default: the material's own); another, e.g. "
+                   "pymunk_rope, makes measurements with model mismatch, as from a rig")
+    p.add_argument("--frame-rate", type=float, metavar="HZ", help="frames per second (default: the registry's)")
+    p.add_argument("--particles", type=int, metavar="N",
+                   help="particles simulated (default: the registry's; another spacing is another discretization)")
     p.add_argument("--workers", type=int)
     p.add_argument("--out", required=True)
     p.add_argument("--no-progress", action="store_true")

@@ -226,6 +226,24 @@ class Material(_Frozen):
             return self
         return self.model_copy(update={"interaction": self.interaction.model_copy(update={"tool_speed": speed})})
 
+    def recorded_by(self, simulator: str | None = None, frame_rate: float | None = None,
+                    simulated: int | None = None) -> Material:
+        """A copy recorded another way: by another registered simulator (an engine the model never saw),
+        at another frame rate (Hz), or with another number of simulated particles (another spacing):
+        measurements that carry model mismatch, as a rig's do."""
+        update = {}
+        if simulator is not None and simulator != self.simulator:
+            update["simulator"] = simulator
+        if frame_rate is not None:
+            if not frame_rate > 0:
+                raise RegistryError(f"frame_rate {frame_rate:g}: must be > 0 Hz")
+            update["interaction"] = self.interaction.model_copy(update={"frame_rate": float(frame_rate)})
+        if simulated is not None:
+            if simulated < max(2, self.particles.recorded):
+                raise RegistryError(f"simulated particles {simulated}: fewer than the {self.particles.recorded} recorded")
+            update["particles"] = self.particles.model_copy(update={"simulated": int(simulated)})
+        return self.model_copy(update=update) if update else self
+
     def with_ranges(self, ranges: dict[str, tuple[float, float]]) -> Material:
         """A copy with property/geometry sampling ranges replaced; validated against the declared bounds."""
         props, geometry = dict(self.properties), dict(self.geometry)

@@ -10,7 +10,7 @@ import importlib
 
 from registry import Material, RegistryError
 
-SCENES = {"taichi_rope": "sim.rope_scene:RopeScene"}
+SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene"}
 PUSH_SAMPLERS = {"push_through": "sim.pushes:sample_push_through"}
 
 

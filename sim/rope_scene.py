@@ -7,28 +7,11 @@ import numpy as np
 from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve
 from registry import Material
 from sim.rope import RopeSimulator
+from sim.rope_layout import laid_rope
 
 SETTLE_DAMPING = 20.0  # 1/s, only while laying the rope down, so set-up ends at rest
 SETTLE_TIME = 0.5  # s of set-up before the first push (not recorded)
-WORKSPACE_FILL = 0.3  # the rope's centre lies in the central 30% of the workspace
 OUTLINE_SPACING = 0.001  # m between the points of a rope's outline: far below the 7-9 mm between particles
-
-
-def rope_centreline(length: float, count: int, curvature: float, rng: np.random.Generator) -> np.ndarray:
-    """[count, 2] equally spaced points along a smooth planar curve, centred at the origin.
-
-    The curvature along the rope is a random mix of one and two half-waves with peak `curvature` (1/m).
-    """
-    s = np.linspace(0.0, length, count)
-    phases = rng.uniform(0, 2 * np.pi, size=2)
-    mix = rng.dirichlet([1.0, 1.0])
-    kappa = curvature * (mix[0] * np.sin(np.pi * s / length + phases[0])
-                         + mix[1] * np.sin(2 * np.pi * s / length + phases[1]))
-    seg = length / (count - 1)
-    heading = np.concatenate([[0.0], np.cumsum(kappa[1:-1] * seg)])
-    steps = seg * np.stack([np.cos(heading), np.sin(heading)], axis=1)
-    xy = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-    return xy - xy.mean(axis=0)
 
 
 def centreline(points: np.ndarray, count: int, ordered: bool = False) -> np.ndarray:
@@ -55,13 +38,7 @@ class RopeScene:
     def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:
         """Lay a new rope down at a random pose and let it settle at rest."""
         count = self.material.particles.simulated
-        xy = rope_centreline(geometry["length"], count, geometry["curvature"], rng)
-        angle = rng.uniform(0, 2 * np.pi)
-        rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-        x0, x1, y0, y1 = self.material.interaction.workspace
-        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-        half = WORKSPACE_FILL * np.array([x1 - x0, y1 - y0]) / 2
-        xy = xy @ rot.T + centre + rng.uniform(-half, half)
+        xy = laid_rope(self.material, geometry, count, rng)
         self.radius = geometry["radius"]
         positions = np.concatenate([xy, np.full((count, 1), self.radius)], axis=1)
         self.sim.reset(positions, self.radius, {**params, "damping": SETTLE_DAMPING})

@@ -60,7 +60,8 @@ def write_measurements(material: Material, effects: dict[str, float], episodes: 
         material = material.pushed_at(tool_speed)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    truth = {"material": material.name, "hidden": sorted(effects) or "none", "effects": effects,
+    truth = {"material": material.name, "simulator": material.simulator, "frame_rate": material.interaction.frame_rate,
+             "simulated_particles": material.particles.simulated, "hidden": sorted(effects) or "none", "effects": effects,
              "defaults": {k: e.default for k, e in material.effects.items()}, "seed": seed,
              "tool_speed": material.interaction.tool_speed, "episodes": {}}
     profile = Profile(description="measurements", episodes=episodes, pushes=pushes)

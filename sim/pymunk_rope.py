@@ -1,0 +1,149 @@
+"""A second rope engine: a top-down pymunk chain of rigid segments, for measurements no taichi rope made.
+
+Each segment is a rigid capsule; neighbours share a pivot and a rotary spring of stiffness EI / l
+(a discrete rod's bending), and every segment is held by the table through a velocity-only pivot and
+gear to the static body whose force and torque are capped at Coulomb's mu * m * g (the friction of a
+segment sliding and of one spinning about its centre under uniform pressure, mu m g l / 4). The table
+tilt is gravity's in-plane component; damping is pymunk's global velocity damping. The structure
+differs from `sim/rope.py` in ways no parameter there can express (rigid segments, another spacing,
+rotary springs against an explicit rod force, a solver with its own contact model), so a model trained
+on the taichi rope meets model mismatch here, as on a rig.
+
+Internally in millimetres (pymunk's slop and thresholds suit lengths of order 1-100); the scene's
+positions are in metres.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from registry import Material
+from sim.rope_layout import laid_rope
+
+MM = 1000.0  # mm per m
+GRAVITY = 9.81 * MM  # mm/s^2
+MAX_DT = 1.0 / 600.0  # s
+STABILITY = 0.25  # of the explicit step's limit 2/omega: pymunk integrates a rotary spring's torque explicitly
+ITERATIONS = 20
+SETTLE_DAMPING = 20.0  # 1/s while laying the rope down, so set-up ends at rest
+SETTLE_TIME = 0.5  # s of set-up before the first push (not recorded)
+
+
+class PymunkRopeScene:
+    """Builds each episode's rope from sampled geometry and drives the stick (the `sim.rope_scene` members
+    an episode needs: reset, positions, start_push, advance, end_push, tool_particles)."""
+
+    parameters = frozenset({"stiffness", "table_friction", "mass", "damping", "table_tilt"})
+
+    def __init__(self, material: Material, segments: int | None = None):
+        # the registry's simulated particles are the chain's joints and ends, as in the taichi rope
+        self.material, self.segments = material, segments or material.particles.simulated - 1
+        self.space = None
+        self.radius = 0.0
+        self.time = 0.0
+
+    # ---- set-up -------------------------------------------------------------------------
+    def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:
+        """Lay a new rope down at a random pose and let it settle at rest."""
+        points = laid_rope(self.material, geometry, self.segments + 1, rng)
+        self.radius = geometry["radius"]
+        self.lay(points, params)
+        self._set_damping(SETTLE_DAMPING)  # laying down only
+        self.advance(SETTLE_TIME)
+        self._set_damping(params["damping"])
+        for body in self.bodies:
+            body.velocity, body.angular_velocity = (0.0, 0.0), 0.0
+
+    def lay(self, points: np.ndarray, params: dict[str, float]) -> None:
+        """A new rope at rest through `points` ([S + 1, 2] m, equally spaced along it) with `params`."""
+        import pymunk
+
+        space = pymunk.Space()
+        space.iterations = ITERATIONS
+        space.collision_slop = 0.05  # mm
+        tilt = params["table_tilt"]
+        space.gravity = (GRAVITY * math.sin(tilt), 0.0)
+        xy = np.asarray(points, np.float64) * MM
+        seg = np.diff(xy, axis=0)
+        length = float(np.linalg.norm(seg, axis=1).mean())
+        mass = params["mass"] / self.segments
+        r = self.radius * MM
+        normal = mass * GRAVITY * math.cos(tilt)
+        mu = params["table_friction"]
+        bodies, rope = [], pymunk.ShapeFilter(group=1)  # segments of one rope do not collide
+        for a, d in zip(xy[:-1], seg):
+            body = pymunk.Body(mass, pymunk.moment_for_segment(mass, (-length / 2, 0), (length / 2, 0), r))
+            body.position = tuple(a + d / 2)
+            body.angle = math.atan2(d[1], d[0])
+            shape = pymunk.Segment(body, (-length / 2, 0), (length / 2, 0), r)
+            shape.friction, shape.filter = 0.0, rope  # the stick is smooth, as in sim/rope.py
+            space.add(body, shape)
+            for joint, cap in ((pymunk.PivotJoint(space.static_body, body, (0, 0), (0, 0)), mu * normal),
+                               (pymunk.GearJoint(space.static_body, body, 0.0, 1.0), mu * normal * length / 4)):
+                joint.max_bias, joint.max_force = 0.0, cap  # velocity-only: friction, not a position hold
+                space.add(joint)
+            bodies.append(body)
+        stiffness = params["stiffness"] * MM ** 3 / length  # N m^2 -> kg mm^3 / s^2, over the segment
+        for a, b in zip(bodies[:-1], bodies[1:]):
+            space.add(pymunk.PivotJoint(a, b, (length / 2, 0), (-length / 2, 0)),
+                      pymunk.DampedRotarySpring(a, b, 0.0, stiffness, 0.0))
+        tool = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        tool.position = (-1e6, -1e6)  # away until a push
+        space.add(tool, pymunk.Circle(tool, self.material.tool.radius * MM))
+        # the chain's stiffest bending mode: neighbours turning opposite ways, 4 k / I
+        omega = math.sqrt(4.0 * stiffness / bodies[0].moment)
+        self.dt = min(MAX_DT, STABILITY * 2.0 / omega)
+        self.space, self.bodies, self.tool, self.length = space, bodies, tool, length
+        self.push = None
+        self._set_damping(params["damping"])
+
+    def _set_damping(self, gamma: float) -> None:
+        self.space.damping = math.exp(-gamma)  # the share of velocity kept after one second
+
+    # ---- the episode's view -------------------------------------------------------------
+    def positions(self) -> np.ndarray:
+        """[S + 1, 3] m: the chain's joints and both ends, at the height of its centreline."""
+        half = self.length / 2
+        ends = [b.local_to_world((-half, 0)) for b in self.bodies] + [self.bodies[-1].local_to_world((half, 0))]
+        xy = np.array([(p.x, p.y) for p in ends]) / MM
+        return np.concatenate([xy, np.full((len(xy), 1), self.radius)], axis=1)
+
+    def start_push(self, start: np.ndarray, end: np.ndarray, speed: float | None = None,
+                   radius: float | None = None) -> None:
+        """The stick goes down at `start` and moves to `end` at `speed` (the registry's first unless given)."""
+        start, end = np.asarray(start, float), np.asarray(end, float)
+        travel = float(np.linalg.norm(end - start))
+        self.push = (start, (end - start) / travel if travel > 0 else np.array([1.0, 0.0]), travel,
+                     speed or self.material.interaction.push_speed(0))
+        self.time = 0.0
+        self.tool.position = tuple(start * MM)
+        self.tool.velocity = (0.0, 0.0)
+        self.space.reindex_shapes_for_body(self.tool)
+
+    def tool_position(self, t: float) -> np.ndarray:
+        start, direction, travel, speed = self.push
+        return start + direction * min(max(speed * t, 0.0), travel)
+
+    def advance(self, duration: float) -> None:
+        steps = max(1, int(math.ceil(duration / self.dt - 1e-9)))
+        dt = duration / steps
+        for _ in range(steps):
+            if self.push is not None:  # the stick moves exactly along its path, ending at its end
+                target = self.tool_position(self.time + dt) * MM
+                here = np.array(self.tool.position)
+                self.tool.velocity = tuple((target - here) / dt)
+            self.space.step(dt)
+            self.time += dt
+
+    def end_push(self) -> None:
+        self.push = None
+        self.tool.velocity = (0.0, 0.0)
+        self.tool.position = (-1e6, -1e6)
+        self.space.reindex_shapes_for_body(self.tool)
+
+    def tool_particles(self, t: float) -> np.ndarray:
+        """[1, 3] the stick's axis at the height of the rope's centreline, m."""
+        xy = self.tool_position(t)
+        return np.array([[xy[0], xy[1], self.radius]])

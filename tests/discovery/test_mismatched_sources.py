@@ -1,0 +1,43 @@
+"""Measurements the project's rope simulator did not make: another engine, another frame rate, another
+spacing, each a valid episode file with its recording said in the truth file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from adaptigraph.episodes import EpisodeReader, validate_file
+from tests.test_cli import one_json, run
+
+
+def test_measure_with_the_pymunk_rope_writes_a_valid_file_and_says_which_engine(tmp_path):
+    out = tmp_path / "pymunk.h5"
+    code, stdout, err = run("measure", "--material", "rope", "--effect", "table_tilt=0.2", "--episodes", "2",
+                            "--pushes", "2", "--seed", "3", "--simulator", "pymunk_rope", "--frame-rate", "12",
+                            "--workers", "1", "--out", str(out), "--no-progress", "--json", home=tmp_path)
+    assert code == 0, err
+    result = one_json(stdout)
+    validate_file(out)
+    truth = json.loads(open(result["truth"]).read())
+    assert truth["simulator"] == "pymunk_rope" and truth["frame_rate"] == 12 and truth["effects"] == {"table_tilt": 0.2}
+    with EpisodeReader(out) as reader:
+        assert "pymunk_rope" in reader.source
+        episodes = list(reader)
+    push = episodes[0].pushes[0]
+    assert np.allclose(np.diff(push.time), 1 / 12, atol=1e-5)
+    assert push.object.shape[1] == 30 and episodes[0].properties is None
+    moved = np.linalg.norm(push.object[-1] - push.object[0], axis=1).max()
+    assert moved > 0.01  # the stick pushed the rope
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--simulator", "bullet"), "--simulator 'bullet': not a registered simulator"),
+    (("--frame-rate", "0"), "frame_rate 0: must be > 0 Hz"),
+    (("--particles", "10"), "fewer than the 30 recorded"),
+])
+def test_measure_rejects_an_unknown_recording_in_one_line_writing_nothing(tmp_path, args, message):
+    out = tmp_path / "m.h5"
+    code, stdout, err = run("measure", "--material", "rope", "--effect", "none", "--out", str(out), *args, "--json",
+                            home=tmp_path)
+    assert code == 2 and message in one_json(stdout)["error"]
+    assert not out.exists()

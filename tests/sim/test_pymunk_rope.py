@@ -1,0 +1,99 @@
+"""The pymunk rope (a second engine, for mismatched measurements) against closed-form mechanics."""
+
+import math
+
+import numpy as np
+import pymunk
+import pytest
+
+from registry import get_material
+from sim.pymunk_rope import GRAVITY, MM, PymunkRopeScene
+
+RADIUS = 0.005
+
+
+def params(**overrides):
+    base = dict(stiffness=1e-3, table_friction=0.5, mass=0.02, damping=0.0, table_tilt=0.0)
+    return {**base, **overrides}
+
+
+def scene_with(points, **overrides):
+    scene = PymunkRopeScene(get_material("rope"), segments=len(points) - 1)
+    scene.radius = RADIUS
+    scene.lay(points, params(**overrides))
+    return scene
+
+
+def straight(n, length, axis=0):
+    x = np.zeros((n, 2))
+    x[:, axis] = np.linspace(0.0, length, n)
+    return x + 0.3
+
+
+@pytest.mark.parametrize("ei", [2e-3, 5e-3])
+def test_in_plane_cantilever_tip_deflection_matches_euler_bernoulli(ei):
+    """A rope along y, its first segment clamped, loaded by the tilt's in-plane weight along x."""
+    n, length, mass, tilt = 31, 0.2, 0.02, 0.05
+    scene = scene_with(straight(n, length, axis=1), stiffness=ei, mass=mass, table_friction=0.0, table_tilt=tilt,
+                       damping=30.0)
+    first = scene.bodies[0]
+    for joint in (pymunk.PivotJoint(scene.space.static_body, first, tuple(first.position), (0, 0)),
+                  pymunk.GearJoint(scene.space.static_body, first, first.angle, 1.0)):
+        scene.space.add(joint)
+    scene.advance(2.0)
+    w = mass * 9.81 * math.sin(tilt) / length  # N/m
+    span = length - length / (n - 1) / 2  # from the clamp (the first segment's centre) to the tip
+    expected = w * span ** 4 / (8 * ei)
+    assert expected < 0.05 * length, "test must stay in the small-deflection regime"
+    deflection = scene.positions()[-1, 0] - 0.3
+    assert deflection == pytest.approx(expected, rel=0.08)
+
+
+@pytest.mark.parametrize("tilt, mu", [(0.3, 0.1), (0.25, 0.05)])
+def test_sliding_down_incline_accelerates_at_coulomb_rate(tilt, mu):
+    scene = scene_with(straight(26, 0.25, axis=1), table_friction=mu, table_tilt=tilt)
+    before = scene.positions()[:, 0].mean()
+    t = 0.4
+    scene.advance(t)
+    a = 9.81 * (math.sin(tilt) - mu * math.cos(tilt))
+    assert scene.positions()[:, 0].mean() - before == pytest.approx(0.5 * a * t ** 2, rel=0.03)
+
+
+def test_nothing_slides_when_friction_holds():
+    scene = scene_with(straight(26, 0.25), table_friction=0.5, table_tilt=0.3)  # tan 0.3 = 0.31 < 0.5
+    before = scene.positions()
+    scene.advance(0.5)
+    assert np.abs(scene.positions() - before).max() < 1e-4
+
+
+def test_a_push_at_the_middle_folds_a_soft_rope_and_carries_a_stiff_one_straight_without_entering_it():
+    rope = get_material("rope")
+    sags, carried = [], []
+    for ei in (2e-5, 2e-3):
+        scene = scene_with(straight(36, 0.28), stiffness=ei)
+        start = scene.positions()
+        mid = (start[17, :2] + start[18, :2]) / 2
+        scene.start_push(mid + [0.0, -0.03], mid + [0.0, 0.07], 0.1, rope.tool.radius)
+        gaps = []
+        for _ in range(20):
+            scene.advance(0.05)
+            gaps.append(np.min(np.linalg.norm(scene.positions()[:, :2] - scene.tool_position(scene.time), axis=1)))
+        scene.end_push()
+        end = scene.positions()
+        assert min(gaps) > rope.tool.radius + RADIUS - 1e-3  # contact, not penetration (points are joints)
+        chord = (end[-1, :2] - end[0, :2]) / np.linalg.norm(end[-1, :2] - end[0, :2])
+        sags.append(np.abs((end[:, :2] - end[0, :2]) @ np.array([-chord[1], chord[0]])).max())
+        moved = np.linalg.norm(end - start, axis=1)
+        carried.append(min(moved[0], moved[-1]) / moved[17])
+    assert sags[0] > 0.05 and sags[1] < 0.015, sags  # folds round the stick / stays straight
+    assert carried[0] < 0.5 < 0.8 < carried[1], carried  # its ends left behind / moved with it
+
+
+def test_same_seed_same_episode_bytes():
+    from sim.episode import simulate_episode
+
+    rope = get_material("rope").model_copy(update={"simulator": "pymunk_rope"})
+    a, b = (simulate_episode(rope, 2, 11, "000000") for _ in range(2))
+    assert a.pushes[0].object.shape[1] == rope.particles.recorded
+    for p, q in zip(a.pushes, b.pushes):
+        assert p.object.tobytes() == q.object.tobytes() and p.tool.tobytes() == q.tool.tobytes()
