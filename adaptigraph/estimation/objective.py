@@ -57,9 +57,8 @@ class Objective:
     - `trajectory`: the whole push rolled out from its start, the distance averaged over its steps;
     - `final`: the whole push rolled out, only its final state compared (the paper's).
     A long rollout's accumulated error hides the physics the property changes; short horizons keep
-    it. On the quick rope model's 40 test objects (5 pushes each, a 29-point grid), the rank
-    correlation of the cost's minimum with the true stiffness was 0.90 for steps (horizon 2; 0.88 at
-    1, 3 and 4), 0.86 for trajectories and 0.84 for final states (measured).
+    it: steps at horizon 2 rank held-out ropes' stiffness best, whole trajectories and final states
+    worst (bench/bench_objective.py).
     """
 
     def __init__(self, model: LearnedSimulator, obs: Observations, cost: str = "chamfer", outcome: str = "steps",
