@@ -232,7 +232,14 @@ def _check_measured(args: argparse.Namespace):
         raise UsageError(f"--trials {args.trials}: must be at least 2")
     if getattr(args, "null_objects", 2) < 2:
         raise UsageError(f"--null-objects {args.null_objects}: must be at least 2")
-    return _check_model_and_file(args.model, args.measurements)
+    model, material = _check_model_and_file(args.model, args.measurements)
+    if getattr(args, "control", None):
+        from adaptigraph.episodes import validate_file
+
+        other = validate_file(args.control)["material"]
+        if other != material:
+            raise UsageError(f"--control {args.control}: a recording of {other!r}, the measurements are of {material!r}")
+    return model, material
 
 
 def cmd_measure(args: argparse.Namespace) -> dict:
@@ -296,17 +303,22 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
     from flows.discovery import diagnose
 
     r = diagnose(model=args.model, measurements=args.measurements, pushes=args.pushes, trials=args.trials,
-                 seed=args.seed, workers=args.workers, null_objects=args.null_objects)
-    print("missing effect: " + (r["answer"] if r["answer"] != "none" else "none of the declared effects explains it"),
-          file=sys.stderr)
+                 seed=args.seed, workers=args.workers, null_objects=args.null_objects, control=args.control)
+    left = r["unexplained"]
+    print(f"{r['verdict']}; left unexplained {left['mm']:.2f} mm of {left['base_mm']:.2f} mm replay error "
+          f"(null: {left['null_mm']:.2f} mm, {r['null']})", file=sys.stderr)
+    for reason in r["reasons"]:
+        print(f"  {reason}", file=sys.stderr)
     for row in r["ranking"]:
         print(f"  {row['effect']:15s} score {row['score']:+.3f}  interval [{row['interval'][0]:+.3f}, "
               f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
+              f"{'  (at the end of its range)' if row['at_range_end'] else ''}"
               f"{'  (clears the null)' if row['clears_null'] else ''}", file=sys.stderr)
     for c in r["confusions"]:
         print(f"  cannot tell {c['a']} from {c['b']} (|cos| {c['cos']:.2f}); {c['separate_by']}", file=sys.stderr)
     print(f"report: {r['report']} (MLflow run {r['run_id']})", file=sys.stderr)
-    return {"answer": r["answer"], "ranking": r["ranking"], "confusions": r["confusions"], "report": r["report"],
+    return {"answer": r["answer"], "verdict": r["verdict"], "unexplained": r["unexplained"], "reasons": r["reasons"],
+            "null": r["null"], "ranking": r["ranking"], "confusions": r["confusions"], "report": r["report"],
             "run_id": r["run_id"], "compare_report": r["compare"]["report"]}
 
 
@@ -328,8 +340,8 @@ def cmd_discover(args: argparse.Namespace) -> dict:
 
     r = discover(model=args.model, measurements=args.measurements, profile=args.profile, pushes=args.pushes,
                  trials=args.trials, seed=args.seed, epochs=args.epochs, workers=args.workers,
-                 null_objects=args.null_objects)
-    print(f"missing effect: {r['answer']}", file=sys.stderr)
+                 null_objects=args.null_objects, control=args.control)
+    print(f"{r['verdict']}; left unexplained {r['unexplained']['mm']:.2f} mm", file=sys.stderr)
     if r["after"]:
         print(f"measurement rollout Chamfer: {r['before']['rollout_chamfer'] * 1e3:.1f} mm before, "
               f"{r['after']['rollout_chamfer'] * 1e3:.1f} mm after adding {r['answer']} "

@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="simulation processes (default: one per core)")
     p.add_argument("--null-objects", type=int, default=6,
                    help="simulated objects without a hidden effect for the physics null (cached)")
+    p.add_argument("--control", metavar="FILE",
+                   help="a control recording (objects on the same rig, nothing changed): the null is its probe, "
+                        "which carries the rig's mismatch, instead of simulated objects")
     p = add("add-effect", cmd_add_effect, "promote a declared effect to a property (edits the project registry)")
     p.add_argument("--material", required=True)
     p.add_argument("--effect", required=True)
@@ -98,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int)
     p.add_argument("--workers", type=int)
     p.add_argument("--null-objects", type=int, default=6)
+    p.add_argument("--control", metavar="FILE", help="a control recording for the null (see diagnose)")
     p = add("sweep", cmd_sweep, "every stage of an experiment spec, for every material and seed (cached stages reused)")
     p.add_argument("--spec", required=True, help="an experiment spec (YAML), e.g. experiments/quick.yaml")
     p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")

@@ -17,6 +17,7 @@ from tasks.discovery import (
     NULL_PROBE_OBJECTS,
     NULL_PROBE_SEED,
     compare_measurements,
+    control_probe,
     diagnose_measurements,
     null_comparison,
     null_probe,
@@ -76,9 +77,13 @@ def compare(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tria
 
 @flow(name="diagnose")
 def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, trials: int = 30, seed: int = 0,
-             workers: int | None = None, null_objects: int = NULL_PROBE_OBJECTS,
+             workers: int | None = None, null_objects: int = NULL_PROBE_OBJECTS, control: str | None = None,
              parent_run_id: str | None = None, tracking: dict | None = None) -> dict:
-    """Compare, then rank the material's declared effects by how much of the mismatch each explains."""
+    """Compare, then rank the material's declared effects by how much of the mismatch each explains.
+
+    `control`: a recording of objects on the same rig with nothing changed; the null is the probe of
+    it (the rig's own mismatch) instead of simulated objects (the simulator's own data).
+    """
     from adaptigraph.discovery.measurements import null_material
     from adaptigraph.episodes import EpisodeReader
     from registry import get_material
@@ -92,8 +97,11 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
     with EpisodeReader(measurements) as reader:
         episodes = list(reader)
     pushes_per_object = max(len(e.pushes) for e in episodes)
-    null = null_probe(null_material(material, episodes).model_dump_json(), null_objects, pushes_per_object,
-                      NULL_PROBE_SEED, settings, workers)
+    if control:
+        null = control_probe(material.model_dump_json(), _measurements(control), settings, workers)
+    else:
+        null = null_probe(null_material(material, episodes).model_dump_json(), null_objects, pushes_per_object,
+                          NULL_PROBE_SEED, settings, workers)
     view = {"rollout Chamfer, measured (mm)": 1e3 * compared["summary"]["rollout_chamfer"],
             "rollout Chamfer, null (mm)": 1e3 * compared["null_summary"]["rollout_chamfer"],
             "flagged atlas groups": ", ".join(compared["flagged"]) or "none"}
@@ -105,7 +113,7 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
 @flow(name="discover")
 def discover(model: str, measurements: str, profile: str = "quick", pushes: int = ESTIMATION_PUSHES, trials: int = 30,
              seed: int = 0, epochs: int | None = None, workers: int | None = None,
-             null_objects: int = NULL_PROBE_OBJECTS, progress: bool = True) -> dict:
+             null_objects: int = NULL_PROBE_OBJECTS, control: str | None = None, progress: bool = True) -> dict:
     """compare -> diagnose -> add the effect -> regenerate, retrain -> compare again, as one MLflow parent run.
 
     The parent run is created through the client and its id passed explicitly to the stages, which log
@@ -124,12 +132,13 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
         parent_id = parent.run_id
         parent.log_params({"model": model, "measurements": measurements, "profile": profile, "pushes": pushes})
         found = diagnose(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
-                         workers=workers, null_objects=null_objects, parent_run_id=parent_id)
+                         workers=workers, null_objects=null_objects, control=control, parent_run_id=parent_id)
         before = found["compare"]
         parent.set_tag("lineage.compare_before", before["run_id"])
         parent.set_tag("lineage.diagnose", found["run_id"])
         parent.log_metric("before.rollout_chamfer", before["summary"]["rollout_chamfer"])
-        out = {"answer": found["answer"], "ranking": found["ranking"], "diagnose_report": found["report"],
+        out = {"answer": found["answer"], "verdict": found["verdict"], "unexplained": found["unexplained"],
+               "ranking": found["ranking"], "diagnose_report": found["report"],
                "before": {"model_uri": before["model_uri"], **before["summary"], "report": before["report"]},
                "after": None}
         if found["answer"] != "none":

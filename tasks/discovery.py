@@ -157,7 +157,30 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
     result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
     key = value_sha256([material_json, objects, pushes, seed, probe_config, code_digest(*PROBE_CODE)])[:16]
     path = write_json(probe_to_dict(result), results_file(f"null-probe-{key}.json"))
-    return {"path": str(path), "sha256": file_sha256(path)}
+    return {"path": str(path), "sha256": file_sha256(path),
+            "kind": f"{objects} objects simulated without a hidden effect, pushed as the measurements were"}
+
+
+@task(name="control_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
+      result_serializer="json")
+def control_probe(material_json: str, control: dict, probe_config: dict, workers: int = 1) -> dict:
+    """The physics probe on a control recording the user supplies (objects on the same rig, nothing
+    changed): what fitting freedom buys on data that carry the rig's mismatch but no missing effect."""
+    from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
+    from registry import Material
+
+    material = Material.model_validate_json(material_json)
+    file_material, episodes = _episodes(control["path"])
+    if file_material != material.name:
+        from registry import RegistryError
+
+        raise RegistryError(f"{control['path']}: a control of {file_material!r}, not {material.name!r}")
+    _check_tool(material, episodes, control["path"])
+    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
+    key = value_sha256([material_json, control["sha256"], probe_config, code_digest(*PROBE_CODE)])[:16]
+    path = write_json(probe_to_dict(result), results_file(f"control-probe-{key}.json"))
+    return {"path": str(path), "sha256": file_sha256(path),
+            "kind": f"the control recording {Path(control['path']).name} ({len(episodes)} objects)"}
 
 
 @task(name="diagnose_measurements",
@@ -191,13 +214,15 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
         for c in result.probe.candidates:
             mlflow.log_metrics({f"score.{c.effect}": c.score, f"gain.{c.effect}": c.gain, f"value.{c.effect}": c.value})
         mlflow.log_metric("base_replay_error", result.probe.base_error)
-        notes = [f"Objects' {', '.join(material.properties)} fitted per object in the simulator: "
-                 + "; ".join(f"{k}: {v}" for k, v in list(result.probe.properties.items())[:10])]
+        mlflow.log_metrics({f"unexplained.{k}": v for k, v in result.unexplained.items()})
+        mlflow.set_tag("verdict", result.verdict)
+        notes = [f"The null: {null.get('kind', 'simulated objects without a hidden effect')}."]
         report = diagnosis_report(results_file(f"diagnose-{run.info.run_id[:12]}.html"), f"{material.name}: which effect "
-                                  f"is missing in {name}", result.answer, result.probe, result.confusions, model_view,
-                                  notes)
-        payload = {"answer": result.answer, "ranking": result.ranking(), "confusions": result.confusions,
-                   "base_error": result.probe.base_error, "properties": result.probe.properties}
+                                  f"is missing in {name}", result, material, model_view, notes)
+        payload = {"answer": result.answer, "verdict": result.verdict, "unexplained": result.unexplained,
+                   "reasons": result.reasons, "ranking": result.ranking(), "confusions": result.confusions,
+                   "base_error": result.probe.base_error, "properties": result.probe.properties,
+                   "null": null.get("kind", "simulated")}
         results = write_json(payload, results_file(f"diagnose-{run.info.run_id[:12]}.json"))
         mlflow.log_artifact(str(report))
         log_json(payload, "diagnosis.json")

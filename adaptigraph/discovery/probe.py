@@ -23,6 +23,9 @@ from adaptigraph.episodes import Episode
 from registry import Material
 
 MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
+RANGE_END = 0.02  # of its declared range: a value fitted this close to an end is the search running out of
+# range (a knob soaking up mismatch), never a confident answer (bench/bench_discovery.py, unlisted mismatch)
+MISMATCH = 2.0  # base replay error above this multiple of the null's: the simulator cannot reproduce the data
 PROFILED = 3  # candidates given the profile search (those whose coarse grid lowers the fit cost most): a small
 # effect may lower no coarse cost at the base's φ, so the best one alone is not enough (bench_discovery.py)
 
@@ -51,6 +54,15 @@ class Candidate:
     curve: list[tuple[float, float]] = field(default_factory=list)  # (value, mean fit error) over the grid
     refitted: bool = False  # φ refitted along the value (the profile search): the gain is beyond what φ absorbs
     samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
+    range: tuple[float, float] = (float("nan"), float("nan"))  # the declared range searched, registry units
+
+    @property
+    def at_range_end(self) -> bool:
+        """Fitted at (within `RANGE_END` of) an end of the declared range searched."""
+        low, high = self.range
+        if not (np.isfinite(low) and np.isfinite(high)) or high <= low:
+            return False
+        return bool(min(self.value - low, high - self.value) <= RANGE_END * (high - low))
 
     @property
     def score(self) -> float:
@@ -67,7 +79,8 @@ class Candidate:
         return {"effect": self.effect, "score": self.score, "gain": self.gain, "interval": list(self.interval),
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
-                "curve": [list(c) for c in self.curve], "refitted": self.refitted}
+                "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
+                "at_range_end": self.at_range_end}
 
 
 @dataclass
@@ -174,7 +187,7 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
-                                 refitted=name in profiled))
+                                 refitted=name in profiled, range=tuple(map(float, effect.range))))
         # signature: change of the outcome per unit of the effect's range around its default
         i = int(np.searchsorted(values, effect.default))
         a, b = (i - 1, i) if i > 0 else (0, 1)
@@ -211,13 +224,48 @@ def absorbed(result: Probe, properties) -> set[str]:
 
 
 def answer(result: Probe, properties=(), declared_absorbed=()) -> str:
-    """The best candidate clearing its null and not confounded with a property (in these data, or
-    declared so in the registry: `declared_absorbed`), or "none"."""
+    """The best candidate clearing its null, not confounded with a property (in these data, or declared
+    so in the registry: `declared_absorbed`), not fitted at the end of its range, and not indistinguishable
+    in these data from another candidate that clears its null too; or "none"."""
+    return _verdict(result, properties, declared_absorbed)[0]
+
+
+def _verdict(result: Probe, properties=(), declared_absorbed=()) -> tuple[str, str, list[str]]:
+    """(answer, verdict, reasons): the answer and, in words, why no confident answer when there is none."""
     skip = absorbed(result, set(properties)) | set(declared_absorbed)
-    for c in result.candidates:
-        if c.clears_null and c.effect not in skip:
-            return c.effect
-    return "none"
+    clearing = [c for c in result.candidates if c.clears_null and c.effect not in skip]
+    reasons = [f"{c.effect} fitted at {c.value:.3g}, the end of its range [{c.range[0]:g}, {c.range[1]:g}]: the "
+               f"search ran out of range, as a knob soaking up mismatch does" for c in clearing if c.at_range_end]
+    clearing = [c for c in clearing if not c.at_range_end]
+    if clearing:
+        best = clearing[0]
+        confused = {b if a == best.effect else a for a, b, _ in result.confused_pairs() if best.effect in (a, b)}
+        rivals = [c.effect for c in clearing[1:] if c.effect in confused and not _clearly_better(best, c)]
+        if rivals:
+            return "none", f"inseparable: {' or '.join([best.effect, *rivals])}", reasons + [
+                f"{best.effect} and {', '.join(rivals)} both clear their nulls, move these recordings alike "
+                f"(|cos| of signatures > {result.confusable:g}) and neither explains clearly more: an interaction "
+                f"these data lack would separate them"]
+        return best.effect, f"missing effect: {best.effect}", reasons
+    return "none", "", reasons
+
+
+def _clearly_better(a: Candidate, b: Candidate) -> bool:
+    """`a` removes more of the held-out error than `b` in 95% of the bootstrap resamples (the same
+    resamples for every candidate of a probe: paired), or, without resamples, their intervals are apart."""
+    if len(a.samples) and len(a.samples) == len(b.samples):
+        return bool(np.quantile(a.samples - b.samples, 0.05) > 0)
+    return a.interval[0] > b.interval[1]
+
+
+def unexplained(result: Probe, null: Probe | None, effect: str) -> dict:
+    """How much of the base replay error the answer leaves (all of it when "none"): mm, share of the base
+    error, and the null's base error (what replays of data the simulator reproduces leave)."""
+    gain = next((c.gain for c in result.candidates if c.effect == effect), 0.0) if effect != "none" else 0.0
+    left = result.base_error * (1.0 - max(gain, 0.0))
+    null_error = null.base_error if null is not None else float("nan")
+    return {"mm": 1e3 * left, "share": 1.0 - max(gain, 0.0), "base_mm": 1e3 * result.base_error,
+            "null_mm": 1e3 * null_error, "ratio_to_null": left / null_error if null_error > 0 else float("nan")}
 
 
 @dataclass
@@ -225,11 +273,15 @@ class Diagnosis:
     answer: str  # effect name or "none"
     probe: Probe
     confusions: list[dict]  # {a, b, cos, separate_by}
+    verdict: str = ""  # in words: the missing effect, "nothing is missing", model mismatch, inseparable
+    unexplained: dict = field(default_factory=dict)  # see `unexplained`
+    reasons: list[str] = field(default_factory=list)  # why a candidate that cleared its null is not the answer
 
     def ranking(self) -> list[dict]:
         return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
                  "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
-                 "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted}
+                 "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted,
+                 "range": list(c.range), "at_range_end": c.at_range_end}
                 for c in self.probe.candidates]
 
 
@@ -252,7 +304,12 @@ def diagnose(material: Material, episodes: list[Episode], null: Probe, config: P
             cos = abs(float(sig[name] @ sig[prop])) if name in sig and prop in sig else float("nan")
             confusions.append({"a": prop, "b": name, "cos": cos, "separate_by": f"{name}: {material.effects[name].separated_by}"
                                if material.effects[name].separated_by else "no interaction (declared absorbed)"})
-    return Diagnosis(answer(result, material.properties, declared), result, confusions)
+    found, verdict, reasons = _verdict(result, material.properties, declared)
+    left = unexplained(result, null, found)
+    if not verdict:
+        mismatch = left["ratio_to_null"] > MISMATCH
+        verdict = "model mismatch that no declared effect explains" if mismatch or reasons else "nothing is missing"
+    return Diagnosis(found, result, confusions, verdict, left, reasons)
 
 
 def probe_to_dict(p: Probe) -> dict:
@@ -264,6 +321,7 @@ def probe_to_dict(p: Probe) -> dict:
 
 def probe_from_dict(d: dict) -> Probe:
     candidates = [Candidate(**{**c, "interval": tuple(c["interval"]), "curve": [tuple(x) for x in c["curve"]],
-                               "samples": np.asarray(c["samples"])}) for c in d["candidates"]]
+                               "samples": np.asarray(c["samples"]),
+                               "range": tuple(c.get("range", (float("nan"), float("nan"))))}) for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
                  {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"])

@@ -180,28 +180,44 @@ def diagnosis_plots(probe):
     return fig
 
 
-def diagnosis_report(path, title: str, answer: str, probe, confusions: list[dict], model_view: dict | None,
-                     notes: list[str]) -> Path:
-    verdict = ("none of the declared effects explains it" if answer == "none" else f"missing effect: {answer}")
-    body = [f"<p class=answer>{html.escape(verdict)}</p>",
-            "<h2>Ranking (gain beyond the null)</h2>",
-            _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "fitted value", "default",
-                    "clears null", "φ refitted"],
-                   [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold, c.value,
-                     c.default, c.clears_null, c.refitted] for c in probe.candidates],
-                   [c.effect == answer for c in probe.candidates]),
-            (f"<p class=note>Gain: share of the base replay error (mean Chamfer {_mm(probe.base_error):.2f} mm on "
-             f"{probe.pushes[1]} held-out pushes; {probe.pushes[0]} pushes fitted) removed by fitting the effect; "
-             f"φ refitted: each object's properties refitted at every value tried (the profile search of the "
-             f"most promising candidates), else held at the base's fit.</p>"),
-            _png(diagnosis_plots(probe))]
-    if confusions:
+def _quantity(value: float, unit: str) -> str:
+    return f"{value:.3g} {unit}" if unit and unit != "1" else f"{value:.3g}"
+
+
+def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | None, notes: list[str]) -> Path:
+    """The diagnosis for a person: the verdict, what is left unexplained, the ranking, what the data cannot
+    tell apart, and each object's fitted properties with their units."""
+    probe, answer, left = diagnosis.probe, diagnosis.answer, diagnosis.unexplained
+    body = [f"<p class=answer>{html.escape(diagnosis.verdict)}</p>"]
+    if left:
+        body.append(f"<p>Left unexplained: {left['mm']:.2f} mm of the base replay error of {left['base_mm']:.2f} mm "
+                    f"({100 * left['share']:.0f}%); the null's base replay error is {left['null_mm']:.2f} mm "
+                    f"(ratio {left['ratio_to_null']:.1f}).</p>")
+    body.extend(f"<p class=note>{html.escape(r)}</p>" for r in diagnosis.reasons)
+    body += ["<h2>Ranking (gain beyond the null)</h2>",
+             _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "fitted value", "default",
+                     "range", "clears null", "φ refitted"],
+                    [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold,
+                      _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else ""),
+                      c.default, f"{c.range[0]:g} to {c.range[1]:g}" + (" (fitted at its end)" if c.at_range_end else ""),
+                      c.clears_null, c.refitted] for c in probe.candidates],
+                    [c.effect == answer for c in probe.candidates]),
+             (f"<p class=note>Gain: share of the base replay error (mean Chamfer {_mm(probe.base_error):.2f} mm on "
+              f"{probe.pushes[1]} held-out pushes; {probe.pushes[0]} pushes fitted) removed by fitting the effect; "
+              f"φ refitted: each object's properties refitted at every value tried (the profile search of the "
+              f"most promising candidates), else held at the base's fit.</p>"),
+             _png(diagnosis_plots(probe))]
+    if diagnosis.confusions:
         body.append("<h2>What these data cannot tell apart</h2>")
         body.append(_table(["knob", "knob", "|cos|", "what would separate them"],
-                           [[c["a"], c["b"], c["cos"], c["separate_by"]] for c in confusions]))
+                           [[c["a"], c["b"], c["cos"], c["separate_by"]] for c in diagnosis.confusions]))
     if model_view:
         body.append("<h2>The model on these measurements</h2>")
         body.append(_table(list(model_view), [list(model_view.values())]))
+    names = list(material.properties)
+    body.append("<h2>Each object's properties, fitted in the simulator</h2>")
+    body.append(_table(["object", *names], [[obj, *(_quantity(values[n], material.properties[n].unit) for n in names)]
+                                            for obj, values in probe.properties.items()]))
     body.append("".join(f"<p class=note>{html.escape(t)}</p>" for t in notes))
     return _write(path, title, "".join(body))
 

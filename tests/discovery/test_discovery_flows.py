@@ -90,27 +90,46 @@ def test_compare_rejects_a_file_of_another_material(setup, tmp_path, capfd):
     assert code == 2 and "cloth" in err[-1] and "rope" in err[-1]
 
 
-def test_diagnose_names_the_hidden_tilt_and_answers_none_on_the_control(setup, capfd):
+def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a_control_recording(setup, capfd):
     model, files = setup
     code, tilted = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
                                      "--pushes", "1", "--trials", "4", "--workers", "2",
                                      "--null-objects", "2"])
     assert code == 0, tilted
     assert tilted["answer"] == "table_tilt", tilted["ranking"]
+    assert tilted["verdict"] == "missing effect: table_tilt" and "simulated" in tilted["null"]
     assert tilted["ranking"][0]["effect"] == "table_tilt"
     # one fit push per rope: the protocol's ±25% is measured by bench/bench_discovery.py on more data
     assert 0.3 * 0.7 <= tilted["ranking"][0]["value"] <= 0.3 * 1.3
     assert {r["effect"] for r in tilted["ranking"]} == {"table_friction", "mass", "damping", "table_tilt"}
+    left = tilted["unexplained"]
+    assert 0 < left["mm"] < left["base_mm"] and left["share"] == pytest.approx(left["mm"] / left["base_mm"])
     # the registry declares rope mass absorbed by stiffness (only EI/m moves a rope): always reported
     assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in tilted["confusions"])
-    assert "which effect is missing" in Path(tilted["report"]).read_text()
-    code, control = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
-                                      str(files["control"]), "--pushes", "1", "--trials", "4", "--workers", "2",
-                                     "--null-objects", "2"])
-    assert code == 0 and control["answer"] == "none", control["ranking"]
+    html = Path(tilted["report"]).read_text()
+    assert "missing effect: table_tilt" in html and "Left unexplained" in html and "N*m^2" in html
+    # the null from a control recording of the same rig instead of simulated objects
+    code, controlled = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
+                                         str(files["tilted"]), "--pushes", "1", "--trials", "4", "--workers", "2",
+                                         "--control", str(files["control"])])
+    assert code == 0 and controlled["answer"] == "table_tilt", controlled["ranking"]
+    assert "control.h5" in controlled["null"] and controlled["unexplained"]["null_mm"] > 0
     runs = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
                               filter_string="tags.stage = 'diagnose'")
-    assert {r.data.params["answer"] for r in runs} >= {"table_tilt", "none"}
+    assert {r.data.tags["verdict"] for r in runs} == {"missing effect: table_tilt"}
+
+
+def test_diagnose_rejects_a_control_of_another_material_in_one_line(setup, tmp_path, capfd):
+    from adaptigraph.episodes import EpisodeReader, EpisodeWriter
+
+    model, files = setup
+    other = tmp_path / "cloth.h5"
+    with EpisodeReader(files["control"]) as reader, EpisodeWriter(other, "cloth", "measured/x") as writer:
+        writer.write(next(iter(reader)))
+    code = main(["diagnose", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
+                 "--control", str(other)])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and "--control" in err[-1] and "cloth" in err[-1]
 
 
 def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_what_changed(setup, tmp_path,

@@ -1,0 +1,80 @@
+"""What a diagnosis answers when the data carry mismatch: a value at the end of its range is never a
+confident answer, two candidates the data move alike are inseparable, and what no effect explains is
+reported as such, distinct from nothing missing."""
+
+import numpy as np
+import pytest
+
+from adaptigraph.discovery.probe import Candidate, Diagnosis, Probe, _verdict, answer, probe_from_dict, probe_to_dict, unexplained
+
+X, Y, Z = np.eye(3)
+
+
+def candidate(effect, value, gain, low=0.0, high=20.0, clears=True):
+    return Candidate(effect, value, 1.0, gain, (gain - 0.05, gain + 0.05) if clears else (-0.02, 0.02),
+                     null_gain=0.0, null_threshold=0.02 if clears else 0.5, range=(low, high))
+
+
+def probe(candidates, signatures, base=0.01):
+    return Probe("rope", {}, base, candidates, {"stiffness": Z, **signatures}, (2, 2))
+
+
+@pytest.mark.parametrize("value, at_end", [(0.0, True), (0.3, True), (0.5, False), (19.7, True), (10.0, False)])
+def test_a_value_within_two_percent_of_a_range_end_is_at_the_end(value, at_end):
+    assert candidate("damping", value, 0.2).at_range_end is at_end
+
+
+def test_a_value_at_the_end_of_its_range_is_never_the_answer_and_the_reason_is_given():
+    damping = candidate("damping", 20.0, 0.3)  # clears its null, fitted at the top of [0, 20]
+    friction = candidate("table_friction", 0.7, 0.01, 0.05, 1.5, clears=False)
+    result = probe([damping, friction], {"damping": X, "table_friction": Y})
+    found, verdict, reasons = _verdict(result, ["stiffness"])
+    assert found == "none" and "end of its range" in reasons[0] and "damping" in reasons[0]
+    tilt = candidate("table_tilt", 0.2, 0.15, -0.35, 0.35)  # a second, inside its range: the answer
+    assert answer(probe([damping, tilt], {"damping": X, "table_tilt": Y}), ["stiffness"]) == "table_tilt"
+
+
+def test_two_candidates_that_clear_their_nulls_and_move_the_data_alike_are_inseparable():
+    friction = candidate("table_friction", 0.9, 0.3, 0.05, 1.5)
+    damping = candidate("damping", 8.0, 0.25)
+    found, verdict, reasons = _verdict(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"])
+    assert found == "none" and verdict == "inseparable: table_friction or damping" and "interaction" in reasons[-1]
+    # told apart by the data (orthogonal signatures): the better one is named
+    assert answer(probe([friction, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "table_friction"
+    # alike, but one explains clearly more (its bootstrap gains above the other's): named too
+    damping = candidate("damping", 8.0, 0.1)
+    assert answer(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"]) == "table_friction"
+
+
+def test_unexplained_error_is_what_the_answer_leaves_against_the_null():
+    tilt = candidate("table_tilt", 0.2, 0.6, -0.35, 0.35)
+    measured, null = probe([tilt], {"table_tilt": X}, base=0.010), probe([], {}, base=0.0005)
+    left = unexplained(measured, null, "table_tilt")
+    assert left["mm"] == pytest.approx(4.0) and left["share"] == pytest.approx(0.4)
+    assert left["null_mm"] == pytest.approx(0.5) and left["ratio_to_null"] == pytest.approx(8.0)
+    assert unexplained(measured, null, "none")["mm"] == pytest.approx(10.0)
+
+
+def test_the_range_survives_the_null_file_and_older_files_without_it_read():
+    d = probe_to_dict(probe([candidate("damping", 20.0, 0.3)], {"damping": X}))
+    import json
+
+    back = probe_from_dict(json.loads(json.dumps(d)))
+    assert back.candidates[0].range == (0.0, 20.0) and back.candidates[0].at_range_end
+    for c in d["candidates"]:
+        del c["range"]
+    assert probe_from_dict(d).candidates[0].at_range_end is False
+
+
+def test_diagnosis_verdicts_from_the_probe(monkeypatch):
+    """diagnose(): mismatch far above the null with nothing named is "model mismatch", near it "nothing"."""
+    import adaptigraph.discovery.probe as module
+    from registry import get_material
+
+    rope = get_material("rope")
+    weak = [candidate(n, rope.effects[n].default, 0.0, *rope.effects[n].range, clears=False) for n in rope.effects]
+    for base, verdict in ((0.010, "model mismatch that no declared effect explains"), (0.0006, "nothing is missing")):
+        measured = probe(weak, {n: v for n, v in zip(rope.effects, (X, Y, X + Y, Y + Z))}, base=base)
+        monkeypatch.setattr(module, "probe", lambda *a, **k: measured)
+        result = module.diagnose(rope, [], probe([], {}, base=0.0005))
+        assert isinstance(result, Diagnosis) and result.answer == "none" and result.verdict == verdict
