@@ -97,6 +97,8 @@ class Estimation(_Strict):
 
 class Measurement(_Strict):
     path: str = Field(description="an episode file (relative paths are taken from the spec's folder)")
+    control: str | None = Field(None, description="a control recording of the same rig, nothing changed: the "
+                                "diagnosis's null (default: simulated objects)")
 
 
 class Discovery(_Strict):
@@ -209,10 +211,16 @@ def resolve_paths(spec: ExperimentSpec, folder: Path) -> ExperimentSpec:
     """The spec with measurement paths made absolute against `folder`; each must exist."""
     found = []
     for i, m in enumerate(spec.discovery.measurements):
-        p = Path(m.path) if Path(m.path).is_absolute() else folder / m.path
-        if not p.is_file():
-            raise SpecError(f"spec: discovery.measurements.{i}.path: no such file {str(p)!r}")
-        found.append(Measurement(path=str(p)))
+        paths = {}
+        for key in ("path", "control"):
+            value = getattr(m, key)
+            if value is None:
+                continue
+            p = Path(value) if Path(value).is_absolute() else folder / value
+            if not p.is_file():
+                raise SpecError(f"spec: discovery.measurements.{i}.{key}: no such file {str(p)!r}")
+            paths[key] = str(p)
+        found.append(Measurement(**paths))
     return spec.model_copy(update={"discovery": spec.discovery.model_copy(update={"measurements": found})})
 
 

@@ -2,6 +2,7 @@
 
     python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20]
                                     [--episodes 2] [--pushes 4] [--tool-speed V[,V...]] [--only CASES]
+                                    [--simulator NAME [--null control|simulated]]
 
 The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.5 m/s,
 so that each rope's fit and held-out pushes hold one slow and one fast push (the registry's
@@ -18,6 +19,11 @@ accuracy per amplitude (over the effects some interaction can find; one the regi
 `absorbed_by` a property is scored apart: its right answer is "none" with the pair reported), the
 false-alarm rate on the controls with its exact 95% upper bound, the recovered effect values against
 the truth, and the wall time.
+
+A mismatched source (`--simulator pymunk_rope`): the measurements are recorded by another engine than
+the one the probe replays in, as a rig's are. The nulls are then control recordings of that source
+(`--null control`, the default there: `diagnose --control`), the shared one and each control's own,
+or simulated objects (`--null simulated`: a null that knows no mismatch, for comparison).
 
 Seeds: case k's seed s simulates data seed SEED_BASE + 37 k + s, the shared null SEED_BASE + 995 003,
 control c's own null SEED_BASE + 995 004 + c. SEED_BASE 5000 is the base the probe was tuned on.
@@ -74,21 +80,30 @@ def main() -> None:
                                              "each object's pushes cycle through them")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
+    parser.add_argument("--simulator", help="record the measurements with this engine (e.g. pymunk_rope: model "
+                                             "mismatch); the probe replays in the material's own")
+    parser.add_argument("--null", choices=["control", "simulated"],
+                        help="nulls from control recordings of the measurements' source, or simulated objects "
+                             "(default: control with --simulator, else simulated, the same thing)")
     parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs) as JSON here")
     args = parser.parse_args()
     material = get_material(args.material)
     speeds = [float(v) for v in args.tool_speed.split(",")] if args.tool_speed else None
     if speeds:
         material = material.pushed_at(speeds)
+    source = material.recorded_by(args.simulator)  # what records the measurements (and control recordings)
+    null_kind = args.null or ("control" if args.simulator else "simulated")
     config = ProbeConfig(workers=args.workers)
     started = time.perf_counter()
     def simulated_null(seed: int):
-        episodes = simulate_episodes(material, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
+        recorder = source if null_kind == "control" else material
+        episodes = simulate_episodes(recorder, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
                                      args.workers)
         return probe(material, list(episodes), config)
 
     null = simulated_null(args.seed_base + NULL_OFFSET)
-    print(f"null: {args.null_objects} objects x {args.pushes} pushes, base replay error {null.base_error * 1e3:.2f} mm, "
+    print(f"measurements recorded by {source.simulator}; nulls: {null_kind} ({args.null_objects} objects x "
+          f"{args.pushes} pushes), base replay error {null.base_error * 1e3:.2f} mm, "
           f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
     cases = [("none", "control", None, s) for s in range(args.controls)]
     cases += [(name, amp, value, s) for name, e in material.effects.items()
@@ -103,7 +118,7 @@ def main() -> None:
         for n, (k, (truth, amp, value, seed)) in enumerate(chosen):
             effects = {truth: value} if value is not None else {}
             path = Path(tmp) / f"case{k}.h5"
-            write_measurements(material, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
+            write_measurements(source, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
                                workers=args.workers, tool_speed=speeds, progress=False)
             with EpisodeReader(path) as reader:
                 episodes = list(reader)
@@ -115,12 +130,17 @@ def main() -> None:
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
                          "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions],
-                         "ranking": result.ranking()})
+                         "ranking": result.ranking(), "verdict": result.verdict, "unexplained": result.unexplained,
+                         "reasons": result.reasons})
+            best = result.probe.candidates[0]
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
-                  f"{result.answer}; ranking {', '.join(ranked)}; fitted {fitted:.3g} "
+                  f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "
+                  f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ''} gain {best.gain:.1%}; "
+                  f"base {result.unexplained['base_mm']:.2f} mm vs null {result.unexplained['null_mm']:.2f} mm "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     names = list(material.effects)
-    print(f"\n{material.name}: seed base {args.seed_base}{' (the tuning base)' if args.seed_base == TUNING_BASE else ''}; "
+    print(f"\n{material.name} recorded by {source.simulator}, nulls {null_kind}: seed base {args.seed_base}"
+          f"{' (the tuning base)' if args.seed_base == TUNING_BASE else ''}; "
           f"{args.episodes} objects x {args.pushes} pushes per file, {args.seeds} seeds, {args.controls} controls, tool speed "
           f"{material.interaction.tool_speed} m/s; {time.perf_counter() - started:.0f} s in all")
     print("\nconfusion (rows: hidden effect and amplitude; columns: answer)")
@@ -166,6 +186,9 @@ def main() -> None:
             wrong = Counter(r["answer"] for r in sub if r["answer"] != "none")
             print(f"unlisted {name}: answered none in {sum(r['answer'] == 'none' for r in sub)} of {len(sub)}"
                   + (f"; named {dict(wrong)}" if wrong else ""))
+    verdicts = Counter(r["verdict"] for r in rows if r["answer"] == "none")
+    if verdicts:
+        print("verdicts when the answer was none: " + ", ".join(f"{v} ({n})" for v, n in verdicts.most_common()))
     if args.out:
         Path(args.out).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1, default=float))
     pairs = Counter(p for r in rows for p in r["confusions"])

@@ -21,6 +21,7 @@ from tasks.discovery import (
     diagnose_measurements,
     null_comparison,
     null_probe,
+    probe_measurements,
 )
 from tasks.estimation import search_settings
 from tasks.models import describe_model
@@ -105,7 +106,8 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
     view = {"rollout Chamfer, measured (mm)": 1e3 * compared["summary"]["rollout_chamfer"],
             "rollout Chamfer, null (mm)": 1e3 * compared["null_summary"]["rollout_chamfer"],
             "flagged atlas groups": ", ".join(compared["flagged"]) or "none"}
-    result = diagnose_measurements(material.model_dump_json(), _measurements(measurements), null, settings, workers,
+    measured = probe_measurements(material.model_dump_json(), _measurements(measurements), settings, workers)
+    result = diagnose_measurements(material.model_dump_json(), _measurements(measurements), measured, null, settings,
                                    view, parent_run_id=parent_run_id, tracking=tracking)
     return {**result, "compare": compared, "seconds": round(time.perf_counter() - start, 3)}
 

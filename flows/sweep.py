@@ -39,7 +39,8 @@ STAGE_TASKS = {
     "train": {"train_model"},
     "evaluate": {"evaluate_models", "pool_evaluations"},
     "estimate": {"held_out_objects", "estimate_properties"},
-    "discover": {"null_comparison", "compare_measurements", "null_probe", "diagnose_measurements"},
+    "discover": {"null_comparison", "compare_measurements", "null_probe", "control_probe", "probe_measurements",
+                 "diagnose_measurements"},
 }
 
 
@@ -188,10 +189,12 @@ def _discover(spec: ExperimentSpec, material: str, model_uri: str, seed: int, tr
         if d.mode == "compare":
             result = compare(**common, tracking=tracking)
         elif d.mode == "diagnose":
-            result = diagnose(**common, null_objects=d.null_objects, workers=spec.cluster.workers, tracking=tracking)
+            result = diagnose(**common, null_objects=d.null_objects, control=m.control, workers=spec.cluster.workers,
+                              tracking=tracking)
         else:
-            result = discover(**common, profile=spec.profile, null_objects=d.null_objects,
+            result = discover(**common, profile=spec.profile, null_objects=d.null_objects, control=m.control,
                               workers=spec.cluster.workers)
         lineage.record(f"discover.{name}", result["run_id"], False)
-        out[name] = {k: result[k] for k in ("run_id", "answer", "ranking", "report", "summary") if k in result}
+        out[name] = {k: result[k] for k in ("run_id", "answer", "verdict", "unexplained", "ranking", "report", "summary")
+                     if k in result}
     return out

@@ -183,18 +183,12 @@ def control_probe(material_json: str, control: dict, probe_config: dict, workers
             "kind": f"the control recording {Path(control['path']).name} ({len(episodes)} objects)"}
 
 
-@task(name="diagnose_measurements",
-      cache_policy=code_policy(*PROBE_CODE, ignore=("workers", "parent_run_id", "model_view", "tracking")),
-      persist_result=True, result_serializer="json")
-def diagnose_measurements(material_json: str, measurements: dict, null: dict, probe_config: dict, workers: int = 1,
-                          model_view: dict | None = None, parent_run_id: str | None = None,
-                          tracking: dict | None = None) -> dict:
-    """Rank the material's declared effects by how much of the measurements' mismatch each explains.
-
-    Returns {answer, ranking, confusions, report, results, run_id}.
-    """
-    from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe_from_dict
-    from adaptigraph.discovery.report import diagnosis_report
+@task(name="probe_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
+      result_serializer="json")
+def probe_measurements(material_json: str, measurements: dict, probe_config: dict, workers: int = 1) -> dict:
+    """The physics probe of the measurements: base fit and every candidate's fit and gain (no null yet).
+    Cached on the file's content, so diagnosing it again against another null replays nothing."""
+    from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
     from registry import Material
 
     material = Material.model_validate_json(material_json)
@@ -204,8 +198,30 @@ def diagnose_measurements(material_json: str, measurements: dict, null: dict, pr
 
         raise RegistryError(f"{measurements['path']}: measurements of {file_material!r}, not {material.name!r}")
     _check_tool(material, episodes, measurements["path"])
+    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
+    key = value_sha256([material_json, measurements["sha256"], probe_config, code_digest(*PROBE_CODE)])[:16]
+    path = write_json(probe_to_dict(result), results_file(f"probe-{key}.json"))
+    return {"path": str(path), "sha256": file_sha256(path)}
+
+
+@task(name="diagnose_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("parent_run_id", "model_view", "tracking")),
+      persist_result=True, result_serializer="json")
+def diagnose_measurements(material_json: str, measurements: dict, measured: dict, null: dict, probe_config: dict,
+                          model_view: dict | None = None, parent_run_id: str | None = None,
+                          tracking: dict | None = None) -> dict:
+    """Rank the material's declared effects by how much of the measurements' mismatch each explains: the
+    probe of the measurements (`probe_measurements`) judged against the null's.
+
+    Returns {answer, verdict, unexplained, reasons, ranking, confusions, report, results, run_id, ...}.
+    """
+    from adaptigraph.discovery.probe import judge, probe_from_dict
+    from adaptigraph.discovery.report import diagnosis_report
+    from registry import Material
+
+    material = Material.model_validate_json(material_json)
     null_result = probe_from_dict(json.loads(Path(null["path"]).read_text()))
-    result = diagnose(material, episodes, null_result, ProbeConfig(**probe_config, workers=workers))
+    measured_result = probe_from_dict(json.loads(Path(measured["path"]).read_text()))
+    result = judge(material, measured_result, null_result, probe_config["null_quantile"])
     name = Path(measurements["path"]).name
     experiment, parent = run_place(tracking, parent_run_id)
     with mlflow.start_run(experiment_id=experiment, run_name=f"diagnose {name}",

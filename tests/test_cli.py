@@ -79,15 +79,21 @@ def test_generate_bad_input_fails_fast_writing_nothing(tmp_path, args, message):
     assert not (tmp_path / "data").exists()
 
 
-def test_generate_twice_reports_a_cache_hit(tmp_path):
-    code, out, err = run("generate", "--material", "rope", "--profile", "tiny", "--json", home=tmp_path)
+def test_generate_twice_reports_a_cache_hit(capfd):
+    """In this process (the session's Prefect): the second call finds the first one's data set by its key."""
+    from cli.main import main
+    from adaptigraph.settings import data_dir
+
+    argv = ["generate", "--material", "rope", "--profile", "tiny", "--seed", "913", "--no-progress", "--json"]
+    code = main(argv)
+    out, err = capfd.readouterr()
     first = one_json(out)
     assert code == 0, err
     assert set(first) >= {"dataset", "sha256", "episodes", "cache_hit", "seconds"}
     assert first["cache_hit"] is False and os.path.isfile(first["dataset"])
-    assert first["dataset"].startswith(str(tmp_path / "data"))
-    code, out, err = run("generate", "--material", "rope", "--profile", "tiny", "--json", home=tmp_path)
-    second = one_json(out)
+    assert first["dataset"].startswith(str(data_dir()))
+    code = main(argv)
+    second = one_json(capfd.readouterr().out)
     assert code == 0 and second["cache_hit"] is True and second["sha256"] == first["sha256"]
 
 

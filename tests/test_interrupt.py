@@ -14,7 +14,7 @@ from registry import DEFAULT_PATH
 
 def test_kill_during_generation_then_rerun_regenerates(tmp_path):
     data = yaml.safe_load(DEFAULT_PATH.read_text())
-    data["materials"]["rope"]["profiles"]["short"] = {"episodes": 16, "pushes": 2}  # long enough to be killed mid-way
+    data["materials"]["rope"]["profiles"]["short"] = {"episodes": 8, "pushes": 2}  # long enough to be killed mid-way
     registry = tmp_path / "materials.yaml"
     registry.write_text(yaml.safe_dump(data))
     env = {**os.environ, "ADAPTIGRAPH_HOME": str(tmp_path / "home"), "ADAPTIGRAPH_REGISTRY": str(registry)}
@@ -35,7 +35,8 @@ def test_kill_during_generation_then_rerun_regenerates(tmp_path):
     assert proc.returncode != 0 and "error" in json.loads(stdout)
     assert list(out_dir.iterdir()) == []
 
-    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+    faster = [*cmd[:-3], "--workers", "2", "--json"]  # the same data: the bytes do not depend on the workers
+    rerun = subprocess.run(faster, env=env, capture_output=True, text=True, timeout=240)
     result = json.loads(rerun.stdout)
     assert rerun.returncode == 0, rerun.stderr
     assert result["cache_hit"] is False and os.path.isfile(result["dataset"])

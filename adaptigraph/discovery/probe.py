@@ -287,9 +287,15 @@ class Diagnosis:
 
 def diagnose(material: Material, episodes: list[Episode], null: Probe, config: ProbeConfig = ProbeConfig(),
              candidates: list[str] | None = None, progress=None) -> Diagnosis:
-    """Probe `episodes`, calibrate against `null` (a probe of in-distribution data), answer, and say
-    which knobs these data cannot tell apart and what interaction would."""
-    result = calibrate(probe(material, episodes, config, candidates, progress), null, config.null_quantile)
+    """Probe `episodes`, calibrate against `null` (a probe of data without a missing effect), answer, and
+    say which knobs these data cannot tell apart and what interaction would."""
+    return judge(material, probe(material, episodes, config, candidates, progress), null, config.null_quantile)
+
+
+def judge(material: Material, measured: Probe, null: Probe, quantile: float = ProbeConfig.null_quantile) -> Diagnosis:
+    """The diagnosis of a probe of the measurements against a null: the probe does not depend on the null,
+    so one probe serves every null (simulated objects, a control recording)."""
+    result = calibrate(measured, null, quantile)
     confusions = []
     for a, b, cos in result.confused_pairs():
         hints = [f"{n}: {material.effects[n].separated_by}" for n in (a, b)

@@ -7,14 +7,21 @@ import numpy as np
 import pytest
 
 from adaptigraph.episodes import EpisodeReader, validate_file
-from tests.test_cli import one_json, run
+from cli.main import main
+from tests.test_cli import one_json
 
 
-def test_measure_with_the_pymunk_rope_writes_a_valid_file_and_says_which_engine(tmp_path):
+def run(capfd, *argv):
+    code = main(list(argv))
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
+def test_measure_with_the_pymunk_rope_writes_a_valid_file_and_says_which_engine(tmp_path, capfd):
     out = tmp_path / "pymunk.h5"
-    code, stdout, err = run("measure", "--material", "rope", "--effect", "table_tilt=0.2", "--episodes", "2",
+    code, stdout, err = run(capfd, "measure", "--material", "rope", "--effect", "table_tilt=0.2", "--episodes", "2",
                             "--pushes", "2", "--seed", "3", "--simulator", "pymunk_rope", "--frame-rate", "12",
-                            "--workers", "1", "--out", str(out), "--no-progress", "--json", home=tmp_path)
+                            "--workers", "1", "--out", str(out), "--no-progress", "--json")
     assert code == 0, err
     result = one_json(stdout)
     validate_file(out)
@@ -35,9 +42,9 @@ def test_measure_with_the_pymunk_rope_writes_a_valid_file_and_says_which_engine(
     (("--frame-rate", "0"), "frame_rate 0: must be > 0 Hz"),
     (("--particles", "10"), "fewer than the 30 recorded"),
 ])
-def test_measure_rejects_an_unknown_recording_in_one_line_writing_nothing(tmp_path, args, message):
+def test_measure_rejects_an_unknown_recording_in_one_line_writing_nothing(tmp_path, capfd, args, message):
     out = tmp_path / "m.h5"
-    code, stdout, err = run("measure", "--material", "rope", "--effect", "none", "--out", str(out), *args, "--json",
-                            home=tmp_path)
+    code, stdout, err = run(capfd, "measure", "--material", "rope", "--effect", "none", "--out", str(out), *args,
+                            "--json")
     assert code == 2 and message in one_json(stdout)["error"]
     assert not out.exists()

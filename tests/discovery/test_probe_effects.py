@@ -17,6 +17,7 @@ from sim.dataset import simulate_episodes
 
 SPEEDS = (0.1, 0.5)
 CONFIG = ProbeConfig(workers=2)
+CANDIDATES = ["table_friction", "damping", "mass"]  # the tilt is named by test_discovery_flows.py, on all four
 
 
 def two_speed_rope():
@@ -26,7 +27,7 @@ def two_speed_rope():
 @pytest.fixture(scope="module")
 def null():
     rope = two_speed_rope()
-    return probe(rope, list(simulate_episodes(rope, Profile(episodes=2, pushes=4), 1_000_003, 2)), CONFIG)
+    return probe(rope, list(simulate_episodes(rope, Profile(episodes=2, pushes=4), 1_000_003, 2)), CONFIG, CANDIDATES)
 
 
 def diagnosed(null, tmp_path, effect, value, seed):
@@ -34,7 +35,7 @@ def diagnosed(null, tmp_path, effect, value, seed):
     path, _ = write_measurements(rope, {effect: value}, 2, 4, seed, tmp_path / "m.h5", workers=2,
                                  tool_speed=SPEEDS, progress=False)
     with EpisodeReader(path) as reader:
-        return diagnose(two_speed_rope(), list(reader), null, CONFIG)
+        return diagnose(two_speed_rope(), list(reader), null, CONFIG, CANDIDATES)
 
 
 def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(null, tmp_path):
@@ -55,6 +56,7 @@ def test_a_hidden_damping_ranks_first_is_named_and_its_value_is_found(null, tmp_
     assert abs(best.value - 18.1) <= 0.25 * 18.1, best.value
 
 
+@pytest.mark.slow  # half a minute; the rule is tested on a constructed probe in test_verdicts.py
 def test_a_hidden_mass_is_answered_none_with_the_stiffness_pair_reported(null, tmp_path):
     """Only EI/m moves a rope: the fitted stiffness absorbs a hidden mass (declared in the registry)."""
     result = diagnosed(null, tmp_path, "mass", 0.092, seed=7)

@@ -78,3 +78,19 @@ def test_diagnosis_verdicts_from_the_probe(monkeypatch):
         monkeypatch.setattr(module, "probe", lambda *a, **k: measured)
         result = module.diagnose(rope, [], probe([], {}, base=0.0005))
         assert isinstance(result, Diagnosis) and result.answer == "none" and result.verdict == verdict
+
+
+def test_an_effect_the_registry_declares_absorbed_is_never_named_and_the_pair_is_reported():
+    """Rope mass: only EI/m moves a rope, so a fitted stiffness takes up a hidden mass whatever it gains
+    (simulated end to end by test_probe_effects.py's slow test and bench/bench_discovery.py)."""
+    from adaptigraph.discovery.probe import judge
+    from registry import get_material
+
+    rope = get_material("rope")
+    mass = candidate("mass", 0.05, 0.4, *rope.effects["mass"].range)  # clears its null, inside its range
+    others = [candidate(n, rope.effects[n].default, 0.0, *rope.effects[n].range, clears=False)
+              for n in ("table_friction", "damping", "table_tilt")]
+    measured = probe([mass, *others], {"mass": X, "table_friction": Y, "damping": X + Y, "table_tilt": Y + Z})
+    result = judge(rope, measured, probe([], {}, base=0.005))
+    assert result.answer == "none" and result.probe.candidates[0].effect == "mass"
+    assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in result.confusions)

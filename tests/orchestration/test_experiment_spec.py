@@ -71,6 +71,14 @@ def test_measurement_paths_resolve_against_the_spec_folder_and_must_exist(tmp_pa
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
     with pytest.raises(SpecError, match=r"discovery\.measurements\.1\.path: no such file"):
         load_spec(tmp_path / "s.yaml")
+    (tmp_path / "c.h5").write_bytes(b"")
+    data["discovery"]["measurements"] = [{"path": "m.h5", "control": "c.h5"}]
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
+    assert load_spec(tmp_path / "s.yaml").discovery.measurements[0].control == str(tmp_path / "c.h5")
+    data["discovery"]["measurements"] = [{"path": "m.h5", "control": "nope.h5"}]
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(SpecError, match=r"discovery\.measurements\.0\.control: no such file"):
+        load_spec(tmp_path / "s.yaml")
 
 
 def test_stage_graph_upstream_and_what_a_refresh_reruns():
