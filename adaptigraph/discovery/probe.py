@@ -24,7 +24,8 @@ from registry import Material
 
 MIN_GAIN = 0.03  # a candidate must remove at least this share of the base error, whatever the null says
 RANGE_END = 0.02  # of its declared range: a value fitted this close to an end is the search running out of
-# range (a knob soaking up mismatch), never a confident answer (bench/bench_discovery.py, unlisted mismatch)
+# range (a knob soaking up mismatch), never a confident answer (bench/bench_discovery.py, unlisted mismatch);
+# one this close to its default changes nothing the simulator does, so its gain is the properties' refit
 MISMATCH = 2.0  # base replay error above this multiple of the null's: the simulator cannot reproduce the data
 PROFILED = 3  # candidates given the profile search (those whose coarse grid lowers the fit cost most): a small
 # effect may lower no coarse cost at the base's φ, so the best one alone is not enough (bench_discovery.py)
@@ -65,6 +66,14 @@ class Candidate:
         return bool(min(self.value - low, high - self.value) <= RANGE_END * (high - low))
 
     @property
+    def at_default(self) -> bool:
+        """Fitted at (within `RANGE_END` of the range from) its default: no effect, whatever it gains."""
+        low, high = self.range
+        if not (np.isfinite(low) and np.isfinite(high)) or high <= low:
+            return False
+        return bool(abs(self.value - self.default) <= RANGE_END * (high - low))
+
+    @property
     def score(self) -> float:
         """Gain beyond the null."""
         return self.gain - (self.null_gain if np.isfinite(self.null_gain) else 0.0)
@@ -80,7 +89,7 @@ class Candidate:
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
                 "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
-                "at_range_end": self.at_range_end}
+                "at_range_end": self.at_range_end, "at_default": self.at_default}
 
 
 @dataclass
@@ -225,7 +234,7 @@ def absorbed(result: Probe, properties) -> set[str]:
 
 def answer(result: Probe, properties=(), declared_absorbed=()) -> str:
     """The best candidate clearing its null, not confounded with a property (in these data, or declared
-    so in the registry: `declared_absorbed`), not fitted at the end of its range, and not indistinguishable
+    so in the registry: `declared_absorbed`), not fitted at an end of its range or at its default, and not indistinguishable
     in these data from another candidate that clears its null too; or "none"."""
     return _verdict(result, properties, declared_absorbed)[0]
 
@@ -236,7 +245,9 @@ def _verdict(result: Probe, properties=(), declared_absorbed=()) -> tuple[str, s
     clearing = [c for c in result.candidates if c.clears_null and c.effect not in skip]
     reasons = [f"{c.effect} fitted at {c.value:.3g}, the end of its range [{c.range[0]:g}, {c.range[1]:g}]: the "
                f"search ran out of range, as a knob soaking up mismatch does" for c in clearing if c.at_range_end]
-    clearing = [c for c in clearing if not c.at_range_end]
+    reasons += [f"{c.effect} fitted at {c.value:.3g}, at its default {c.default:g}: it changes nothing, so its gain "
+                f"is the refit of the properties" for c in clearing if c.at_default and not c.at_range_end]
+    clearing = [c for c in clearing if not (c.at_range_end or c.at_default)]
     if clearing:
         best = clearing[0]
         confused = {b if a == best.effect else a for a, b, _ in result.confused_pairs() if best.effect in (a, b)}
@@ -281,7 +292,7 @@ class Diagnosis:
         return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
                  "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
                  "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted,
-                 "range": list(c.range), "at_range_end": c.at_range_end}
+                 "range": list(c.range), "at_range_end": c.at_range_end, "at_default": c.at_default}
                 for c in self.probe.candidates]
 
 

@@ -34,6 +34,17 @@ def test_a_value_at_the_end_of_its_range_is_never_the_answer_and_the_reason_is_g
     assert answer(probe([damping, tilt], {"damping": X, "table_tilt": Y}), ["stiffness"]) == "table_tilt"
 
 
+def test_a_value_at_its_default_is_never_the_answer_its_gain_is_the_properties_refit():
+    tilt = Candidate("table_tilt", 0.0057, 0.0, 0.17, (0.12, 0.22), null_gain=0.0, null_threshold=0.05,
+                     range=(-0.35, 0.35))  # 0.0057 rad: within 2% of the range (0.014) from the default
+    assert tilt.at_default and not tilt.at_range_end
+    found, verdict, reasons = _verdict(probe([tilt], {"table_tilt": X}), ["stiffness"])
+    assert found == "none" and "at its default" in reasons[0]
+    moved = Candidate("table_tilt", 0.105, 0.0, 0.17, (0.12, 0.22), null_gain=0.0, null_threshold=0.05,
+                      range=(-0.35, 0.35))  # the protocol's small amplitude: named
+    assert answer(probe([moved], {"table_tilt": X}), ["stiffness"]) == "table_tilt"
+
+
 def test_two_candidates_that_clear_their_nulls_and_move_the_data_alike_are_inseparable():
     friction = candidate("table_friction", 0.9, 0.3, 0.05, 1.5)
     damping = candidate("damping", 8.0, 0.25)
