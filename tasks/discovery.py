@@ -161,26 +161,29 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
             "kind": f"{objects} objects simulated without a hidden effect, pushed as the measurements were"}
 
 
+def _probe_file(material_json: str, ref: dict, probe_config: dict, workers: int, what: str, prefix: str):
+    """The physics probe of one episode file (checked against the material and its tool) -> (ref, objects)."""
+    from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
+    from registry import Material, RegistryError
+
+    material = Material.model_validate_json(material_json)
+    file_material, episodes = _episodes(ref["path"])
+    if file_material != material.name:
+        raise RegistryError(f"{ref['path']}: {what} of {file_material!r}, not {material.name!r}")
+    _check_tool(material, episodes, ref["path"])
+    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
+    key = value_sha256([material_json, ref["sha256"], probe_config, code_digest(*PROBE_CODE)])[:16]
+    path = write_json(probe_to_dict(result), results_file(f"{prefix}-{key}.json"))
+    return {"path": str(path), "sha256": file_sha256(path)}, len(episodes)
+
+
 @task(name="control_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
       result_serializer="json")
 def control_probe(material_json: str, control: dict, probe_config: dict, workers: int = 1) -> dict:
     """The physics probe on a control recording the user supplies (objects on the same rig, nothing
     changed): what fitting freedom buys on data that carry the rig's mismatch but no missing effect."""
-    from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
-    from registry import Material
-
-    material = Material.model_validate_json(material_json)
-    file_material, episodes = _episodes(control["path"])
-    if file_material != material.name:
-        from registry import RegistryError
-
-        raise RegistryError(f"{control['path']}: a control of {file_material!r}, not {material.name!r}")
-    _check_tool(material, episodes, control["path"])
-    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
-    key = value_sha256([material_json, control["sha256"], probe_config, code_digest(*PROBE_CODE)])[:16]
-    path = write_json(probe_to_dict(result), results_file(f"control-probe-{key}.json"))
-    return {"path": str(path), "sha256": file_sha256(path),
-            "kind": f"the control recording {Path(control['path']).name} ({len(episodes)} objects)"}
+    ref, objects = _probe_file(material_json, control, probe_config, workers, "a control", "control-probe")
+    return {**ref, "kind": f"the control recording {Path(control['path']).name} ({objects} objects)"}
 
 
 @task(name="probe_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
@@ -188,20 +191,7 @@ def control_probe(material_json: str, control: dict, probe_config: dict, workers
 def probe_measurements(material_json: str, measurements: dict, probe_config: dict, workers: int = 1) -> dict:
     """The physics probe of the measurements: base fit and every candidate's fit and gain (no null yet).
     Cached on the file's content, so diagnosing it again against another null replays nothing."""
-    from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
-    from registry import Material
-
-    material = Material.model_validate_json(material_json)
-    file_material, episodes = _episodes(measurements["path"])
-    if file_material != material.name:
-        from registry import RegistryError
-
-        raise RegistryError(f"{measurements['path']}: measurements of {file_material!r}, not {material.name!r}")
-    _check_tool(material, episodes, measurements["path"])
-    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
-    key = value_sha256([material_json, measurements["sha256"], probe_config, code_digest(*PROBE_CODE)])[:16]
-    path = write_json(probe_to_dict(result), results_file(f"probe-{key}.json"))
-    return {"path": str(path), "sha256": file_sha256(path)}
+    return _probe_file(material_json, measurements, probe_config, workers, "measurements", "probe")[0]
 
 
 @task(name="diagnose_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("parent_run_id", "model_view", "tracking")),

@@ -57,21 +57,22 @@ class Candidate:
     samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
     range: tuple[float, float] = (float("nan"), float("nan"))  # the declared range searched, registry units
 
-    @property
-    def at_range_end(self) -> bool:
-        """Fitted at (within `RANGE_END` of) an end of the declared range searched."""
+    def _near(self, *points: float) -> bool:
+        """The fitted value within `RANGE_END` of the declared range's width from any of `points`."""
         low, high = self.range
         if not (np.isfinite(low) and np.isfinite(high)) or high <= low:
             return False
-        return bool(min(self.value - low, high - self.value) <= RANGE_END * (high - low))
+        return bool(min(abs(self.value - x) for x in points) <= RANGE_END * (high - low))
+
+    @property
+    def at_range_end(self) -> bool:
+        """Fitted at an end of the declared range searched."""
+        return self._near(*self.range)
 
     @property
     def at_default(self) -> bool:
-        """Fitted at (within `RANGE_END` of the range from) its default: no effect, whatever it gains."""
-        low, high = self.range
-        if not (np.isfinite(low) and np.isfinite(high)) or high <= low:
-            return False
-        return bool(abs(self.value - self.default) <= RANGE_END * (high - low))
+        """Fitted at its default: no effect, whatever it gains."""
+        return self._near(self.default)
 
     @property
     def score(self) -> float:
