@@ -10,7 +10,8 @@ so that each rope's fit and held-out pushes hold one slow and one fast push (the
 friction does not).
 
 For every declared effect at two amplitudes (near the end of its range, and a small step from its
-default), for every seed, hidden-effect measurements are simulated and diagnosed against one simulated
+default), and on the other side of its default where its range is not symmetric (a slippery table;
+these cases come last, so the others keep their seeds), for every seed, hidden-effect measurements are simulated and diagnosed against one simulated
 null. Each control (no hidden effect) is diagnosed against a null of its own, simulated at its own
 seed, as the null is part of the procedure. Mismatch that is on no effect list is diagnosed the same
 way: 2 mm sensor noise, a 3 mm calibration offset, a 3% scale error, and ropes sampled by another
@@ -66,6 +67,18 @@ def amplitudes(effect) -> dict[str, float]:
     return {"large": effect.default + 0.9 * (far - effect.default), "small": effect.default + 0.3 * (far - effect.default)}
 
 
+def other_side(effect) -> float | None:
+    """70% of the way from the default to the nearer end of the range (a slippery table: friction below its
+    default), where the range is not symmetric about the default (a symmetric one's other side is the same
+    case mirrored) and the nearer end is not the default."""
+    lo, hi = effect.range
+    below, above = effect.default - lo, hi - effect.default
+    if min(below, above) <= 0 or np.isclose(below, above):
+        return None
+    near = lo if below < above else hi
+    return effect.default + 0.7 * (near - effect.default)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--material", default="rope")
@@ -109,6 +122,8 @@ def main() -> None:
     cases += [(name, amp, value, s) for name, e in material.effects.items()
               for amp, value in amplitudes(e).items() for s in range(args.seeds)]
     cases += [(f"unlisted: {name}", "unlisted", None, s) for name in UNLISTED for s in range(args.seeds)]
+    cases += [(name, "other side", other_side(e), s) for name, e in material.effects.items()  # last: the
+              if other_side(e) is not None for s in range(args.seeds)]  # earlier cases keep their seeds
     chosen = list(enumerate(cases))  # a case's index fixes its data seed, whichever cases run
     if args.only:
         keep = {x.strip() for x in args.only.split(",")}
@@ -151,8 +166,10 @@ def main() -> None:
     absorbed = {n: e.absorbed_by for n, e in material.effects.items() if e.absorbed_by}
     print("\nper amplitude: top-1 (answer right), top-2 (truth ranked in the first two), value within 25%; over the "
           "effects some interaction can find" + (f" (not {', '.join(absorbed)}: see below)" if absorbed else ""))
-    for amp in ("large", "small"):
+    for amp in ("large", "small", "other side"):
         group = [r for r in rows if r["amplitude"] == amp and r["truth"] not in absorbed]
+        if not group:
+            continue
         top1 = np.mean([r["answer"] == r["truth"] for r in group])
         top2 = np.mean([r["truth"] in r["ranked"][:2] for r in group])
         within = np.mean([abs(r["fitted"] - r["value"]) <= 0.25 * abs(r["value"]) for r in group if r["answer"] == r["truth"]]

@@ -1,21 +1,25 @@
 """Benchmark: wall time of one rope object's estimation (50 trials, 5 interactions) on this machine.
 
-    python bench/bench_estimate.py --model MODEL [--data FILE] [--objects 5] [--pushes 5]
+    python bench/bench_estimate.py --model MODEL [--data FILE [--truth FILE.truth.json]] [--objects 5] [--pushes 5]
 
 Without --data, the objects are the test split of the model's own training data set (never trained
 on). Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the
-file carries true properties (goal at the quick profile: Spearman >= 0.9 over >= 20 objects). The
+file carries true properties, or --truth names the truth file that `adaptigraph measure` wrote beside
+it (measurements carry none, as from a rig) (goal at the quick profile: Spearman >= 0.9 over >= 20 objects). The
 seed base is the data's: the accuracy figures on fresh seeds come from bench_ordering.py.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
+import numpy as np
 import torch
 
 from adaptigraph.dynamics.io import load_model
+from adaptigraph.dynamics.learned import normalize_phi
 from adaptigraph.dynamics.pipeline import splits, train_config_from
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.estimation.evaluate import adapt_file, score
@@ -26,6 +30,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True, help="a model file")
     parser.add_argument("--data", help="an episode file (default: the test split of the model's data set)")
+    parser.add_argument("--truth", help="the truth file of a measure file (its true properties)")
     parser.add_argument("--objects", type=int, default=5)
     parser.add_argument("--pushes", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
@@ -41,6 +46,13 @@ def main() -> None:
     start = time.perf_counter()
     adaptations = adapt_file(model, args.data, names, args.pushes, SearchConfig())
     seconds = (time.perf_counter() - start) / len(adaptations)
+    if args.truth:
+        with open(args.truth) as f:
+            truth = json.load(f)["episodes"]
+        info = model.config.material(extra["datasets"][0]["material"])
+        for a in adaptations:
+            a.truth = truth[a.episode]["properties"]
+            a.truth_normalized = np.asarray(normalize_phi(info.scales, [a.truth[p] for p in info.properties]))
     print(f"{len(adaptations)} objects, {args.pushes} pushes each, 50 trials: {seconds:.2f} s per object "
           f"(search {sum(a.estimate.seconds for a in adaptations) / len(adaptations):.2f} s; goal <= 3 s)")
     try:
