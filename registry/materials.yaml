@@ -30,6 +30,7 @@ materials:
         separated_by: >-
           fast pushes: after the stick stops the rope slides v^2/(2 mu g), which no bending stiffness mimics;
           at slow speed friction and bending trade off (only EI/(mu m g) matters)
+        separated_by_speeds: 3.0   # from damping: at one speed a drag and a friction coefficient trade off
       mass:
         unit: kg
         description: total mass of the rope
@@ -48,6 +49,7 @@ materials:
         range: [0.0, 20.0]
         bounds: [0.0, 100.0]
         separated_by: "pushes at two speeds: drag grows with speed, Coulomb friction does not"
+        separated_by_speeds: 3.0   # bench/bench_discovery.py's protocol pushes at 0.1 and 0.5 m/s (x5)
       table_tilt:
         unit: rad
         description: table tilt about the y axis; positive tilts gravity towards +x

@@ -81,6 +81,10 @@ class Effect(_Frozen):
     range: tuple[float, float] = Field(description="admissible values, e.g. for hidden-effect data")
     bounds: tuple[float, float] | None = Field(None, description="physical limits, when promoted to a property")
     separated_by: str = Field("", description="an interaction that brings this effect out apart from the others")
+    separated_by_speeds: float | None = Field(
+        None, gt=1, description="the ratio of fastest to slowest recorded push speed that tells this effect from "
+        "the others declaring one (drag grows with speed, Coulomb friction does not): in recordings spanning less, "
+        "such a pair is reported inseparable, never one of them named")
     absorbed_by: Name | None = Field(None, description="a property whose fit takes this effect up exactly, "
                                      "at every interaction: no data tell them apart")
 

@@ -104,6 +104,12 @@ class Probe:
     signatures: dict[str, np.ndarray]  # knob -> unit signature vector (for the |cos| matrix)
     pushes: tuple[int, int]  # (fit, held-out) pushes
     confusable: float = 0.9
+    speeds: tuple[float, ...] = ()  # m/s of every recorded push, from the tool's frames; () when not known
+
+    def speed_span(self) -> float:
+        """Fastest over slowest recorded push speed (1 for one speed; nan when not known)."""
+        moving = [v for v in self.speeds if v > 0]
+        return max(moving) / min(moving) if moving else float("nan")
 
     def cosines(self) -> tuple[list[str], np.ndarray]:
         names = list(self.signatures)
@@ -206,8 +212,11 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
                                                  for k in np.flatnonzero(fit_mask)]))
     results.sort(key=lambda c: -c.gain)
     properties = dict(zip((e.name for e in episodes), fit.properties(phi)))
+    from sim.replay import tool_motion
+
+    speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
-                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable)
+                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds)
 
 
 def calibrate(result: Probe, null: Probe, quantile: float = 0.99) -> Probe:
@@ -233,14 +242,16 @@ def absorbed(result: Probe, properties) -> set[str]:
             if (a in properties) != (b in properties)} - refitted
 
 
-def answer(result: Probe, properties=(), declared_absorbed=()) -> str:
+def answer(result: Probe, properties=(), declared_absorbed=(), speed_needs=None) -> str:
     """The best candidate clearing its null, not confounded with a property (in these data, or declared
-    so in the registry: `declared_absorbed`), not fitted at an end of its range or at its default, and not indistinguishable
-    in these data from another candidate that clears its null too; or "none"."""
-    return _verdict(result, properties, declared_absorbed)[0]
+    so in the registry: `declared_absorbed`), not fitted at an end of its range or at its default, not
+    indistinguishable in these data from another candidate that clears its null too, and not one of a
+    pair that only pushes at more different speeds than these data hold would separate (`speed_needs`:
+    {effect: the registry's `separated_by_speeds`}); or "none"."""
+    return _verdict(result, properties, declared_absorbed, speed_needs)[0]
 
 
-def _verdict(result: Probe, properties=(), declared_absorbed=()) -> tuple[str, str, list[str]]:
+def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=None) -> tuple[str, str, list[str]]:
     """(answer, verdict, reasons): the answer and, in words, why no confident answer when there is none."""
     skip = absorbed(result, set(properties)) | set(declared_absorbed)
     clearing = [c for c in result.candidates if c.clears_null and c.effect not in skip]
@@ -258,8 +269,24 @@ def _verdict(result: Probe, properties=(), declared_absorbed=()) -> tuple[str, s
                 f"{best.effect} and {', '.join(rivals)} both clear their nulls, move these recordings alike "
                 f"(|cos| of signatures > {result.confusable:g}) and neither explains clearly more: an interaction "
                 f"these data lack would separate them"]
+        slow = _speed_rivals(result, best.effect, speed_needs or {})
+        if slow:
+            need = max((speed_needs or {})[n] for n in [best.effect, *slow])
+            return "none", f"inseparable: {' or '.join([best.effect, *slow])}", reasons + [
+                f"{best.effect} and {', '.join(slow)} are told apart by pushes at speeds spanning x{need:g} "
+                f"(the registry's separated_by_speeds); these recordings span x{result.speed_span():.2g} "
+                f"({min(result.speeds):.3g}-{max(result.speeds):.3g} m/s): push faster and slower"]
         return best.effect, f"missing effect: {best.effect}", reasons
     return "none", "", reasons
+
+
+def _speed_rivals(result: Probe, effect: str, speed_needs: dict[str, float]) -> list[str]:
+    """The other probed effects that only pushes at more different speeds than these recordings hold
+    would tell from `effect` (both declare `separated_by_speeds`); [] when the speeds are not known."""
+    if effect not in speed_needs or not np.isfinite(result.speed_span()):
+        return []
+    return [c.effect for c in result.candidates if c.effect != effect and c.effect in speed_needs
+            and result.speed_span() < max(speed_needs[effect], speed_needs[c.effect])]
 
 
 def _clearly_better(a: Candidate, b: Candidate) -> bool:
@@ -322,7 +349,8 @@ def judge(material: Material, measured: Probe, null: Probe, quantile: float = Pr
             cos = abs(float(sig[name] @ sig[prop])) if name in sig and prop in sig else float("nan")
             confusions.append({"a": prop, "b": name, "cos": cos, "separate_by": f"{name}: {material.effects[name].separated_by}"
                                if material.effects[name].separated_by else "no interaction (declared absorbed)"})
-    found, verdict, reasons = _verdict(result, material.properties, declared)
+    speed_needs = {n: e.separated_by_speeds for n, e in material.effects.items() if e.separated_by_speeds}
+    found, verdict, reasons = _verdict(result, material.properties, declared, speed_needs)
     left = unexplained(result, null, found)
     if not verdict:
         mismatch = left["ratio_to_null"] > MISMATCH
@@ -332,7 +360,7 @@ def judge(material: Material, measured: Probe, null: Probe, quantile: float = Pr
 
 def probe_to_dict(p: Probe) -> dict:
     return {"material": p.material, "properties": p.properties, "base_error": p.base_error, "pushes": list(p.pushes),
-            "confusable": p.confusable, "signatures": {k: v.tolist() for k, v in p.signatures.items()},
+            "confusable": p.confusable, "speeds": list(p.speeds), "signatures": {k: v.tolist() for k, v in p.signatures.items()},
             "candidates": [{**{k: v for k, v in c.__dict__.items() if k != "samples"}, "samples": c.samples.tolist()}
                            for c in p.candidates]}
 
@@ -342,4 +370,5 @@ def probe_from_dict(d: dict) -> Probe:
                                "samples": np.asarray(c["samples"]),
                                "range": tuple(c.get("range", (float("nan"), float("nan"))))}) for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
-                 {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"])
+                 {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"],
+                 tuple(d.get("speeds", ())))

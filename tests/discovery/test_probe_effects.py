@@ -38,6 +38,11 @@ def diagnosed(null, tmp_path, effect, value, seed):
         return diagnose(two_speed_rope(), list(reader), null, CONFIG, CANDIDATES)
 
 
+def test_the_probe_keeps_each_push_speed_as_the_tool_frames_show_it(null):
+    """What tells drag from friction (the registry's separated_by_speeds) is read off the recording."""
+    assert null.speeds == pytest.approx(SPEEDS * 4, rel=0.02) and null.speed_span() == pytest.approx(5.0, rel=0.03)
+
+
 def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(null, tmp_path):
     result = diagnosed(null, tmp_path, "table_friction", 1.4, seed=7)
     best = result.probe.candidates[0]

@@ -57,6 +57,45 @@ def test_two_candidates_that_clear_their_nulls_and_move_the_data_alike_are_insep
     assert answer(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"]) == "table_friction"
 
 
+def test_drag_and_friction_recorded_at_one_speed_are_inseparable_whatever_the_signatures_say():
+    """The registry declares that only pushes at speeds spanning x3 tell damping from table friction:
+    below that span the best of the pair is not named, even where these data move the two apart."""
+    from adaptigraph.discovery.probe import judge
+    from registry import get_material
+
+    rope = get_material("rope")
+    assert rope.effects["damping"].separated_by_speeds == rope.effects["table_friction"].separated_by_speeds == 3.0
+    friction = candidate("table_friction", 0.9, 0.3, *rope.effects["table_friction"].range)
+    damping = candidate("damping", 8.0, 0.0, *rope.effects["damping"].range, clears=False)
+    tilt = candidate("table_tilt", 0.2, 0.0, *rope.effects["table_tilt"].range, clears=False)
+
+    def judged(speeds, candidates=(friction, damping, tilt)):
+        measured = probe(list(candidates), {"table_friction": X, "damping": Y, "table_tilt": (X + Y) / np.sqrt(2)})
+        measured.speeds = speeds
+        return judge(rope, measured, probe([], {}, base=0.005))
+
+    one = judged((0.1, 0.1, 0.1, 0.1))
+    assert one.answer == "none" and one.verdict == "inseparable: table_friction or damping"
+    assert "x3" in one.reasons[-1] and "x1" in one.reasons[-1] and "0.1-0.1 m/s" in one.reasons[-1]
+    assert judged((0.1, 0.2, 0.1, 0.2)).answer == "none"  # x2: still too narrow
+    assert judged((0.1, 0.5, 0.1, 0.5)).answer == "table_friction"  # the protocol's x5
+    assert judged(()).answer == "table_friction"  # speeds unknown (a probe cached before they were kept)
+    # an effect that declares no speed span is named at one speed
+    tilted = candidate("table_tilt", 0.2, 0.3, *rope.effects["table_tilt"].range)
+    weak = candidate("table_friction", 0.9, 0.0, *rope.effects["table_friction"].range, clears=False)
+    assert judged((0.1,) * 4, (tilted, damping, weak)).answer == "table_tilt"
+
+
+def test_the_recorded_speeds_survive_the_null_file():
+    import json
+
+    measured = probe([candidate("damping", 8.0, 0.3)], {"damping": X})
+    measured.speeds = (0.1, 0.5)
+    back = probe_from_dict(json.loads(json.dumps(probe_to_dict(measured))))
+    assert back.speeds == (0.1, 0.5) and back.speed_span() == pytest.approx(5.0)
+    assert probe_from_dict({**probe_to_dict(measured), "speeds": []}).speeds == ()
+
+
 def test_unexplained_error_is_what_the_answer_leaves_against_the_null():
     tilt = candidate("table_tilt", 0.2, 0.6, -0.35, 0.35)
     measured, null = probe([tilt], {"table_tilt": X}, base=0.010), probe([], {}, base=0.0005)
