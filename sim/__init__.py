@@ -10,7 +10,9 @@ import importlib
 
 from registry import Material, RegistryError
 
-SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene"}
+SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene",
+          "pymunk_rope_sticky": "sim.pymunk_rope:StickyStickRopeScene",
+          "pymunk_rope_stiffening": "sim.pymunk_rope:StiffeningRopeScene"}
 PUSH_SAMPLERS = {"push_through": "sim.pushes:sample_push_through"}
 
 

@@ -9,6 +9,10 @@ differs from `sim/rope.py` in ways no parameter there can express (rigid segment
 rotary springs against an explicit rod force, a solver with its own contact model), so a model trained
 on the taichi rope meets model mismatch here, as on a rig.
 
+Two variants change the structure further (registered as their own simulators): a stick with Coulomb
+friction against the rope (`pymunk_rope_sticky`), and a bending law that stiffens with curvature
+(`pymunk_rope_stiffening`).
+
 Internally in millimetres (pymunk's slop and thresholds suit lengths of order 1-100); the scene's
 positions are in metres.
 """
@@ -31,11 +35,30 @@ SETTLE_DAMPING = 20.0  # 1/s while laying the rope down, so set-up ends at rest
 SETTLE_TIME = 0.5  # s of set-up before the first push (not recorded)
 
 
+STIFFENED = 4.0  # the stiffening law's slope at and beyond its knee, in units of the linear law's
+
+
+def stiffening(k: float, knee: float):
+    """A rotary spring's torque for a bending law that stiffens with the bend: k θ (1 + (θ/θ0)²) up to the
+    knee θ0 (rad between neighbours: the knee curvature times the segment length), where it is 2 k θ0 with
+    slope 4 k, and on at that slope (so the explicit step stays stable)."""
+
+    def torque(spring, relative_angle: float) -> float:
+        bend = relative_angle - spring.rest_angle  # Chipmunk's sign: its default is k (relative - rest)
+        a = abs(bend)
+        moment = k * a * (1.0 + (a / knee) ** 2) if a <= knee else k * (2.0 * knee + STIFFENED * (a - knee))
+        return math.copysign(moment, bend)
+
+    return torque
+
+
 class PymunkRopeScene:
     """Builds each episode's rope from sampled geometry and drives the stick (the `sim.rope_scene` members
     an episode needs: reset, positions, start_push, advance, end_push, tool_particles)."""
 
     parameters = frozenset({"stiffness", "table_friction", "mass", "damping", "table_tilt"})
+    stick_friction = 0.0  # Coulomb coefficient between stick and rope: smooth, as in sim/rope.py
+    stiffening_curvature: float | None = None  # 1/m; None: a linear bending law (moment EI * curvature)
 
     def __init__(self, material: Material, segments: int | None = None):
         # the registry's simulated particles are the chain's joints and ends, as in the taichi rope
@@ -78,7 +101,7 @@ class PymunkRopeScene:
             body.position = tuple(a + d / 2)
             body.angle = math.atan2(d[1], d[0])
             shape = pymunk.Segment(body, (-length / 2, 0), (length / 2, 0), r)
-            shape.friction, shape.filter = 0.0, rope  # the stick is smooth, as in sim/rope.py
+            shape.friction, shape.filter = self.stick_friction, rope  # times the stick's 1: the pair's
             space.add(body, shape)
             for joint, cap in ((pymunk.PivotJoint(space.static_body, body, (0, 0), (0, 0)), mu * normal),
                                (pymunk.GearJoint(space.static_body, body, 0.0, 1.0), mu * normal * length / 4)):
@@ -86,14 +109,20 @@ class PymunkRopeScene:
                 space.add(joint)
             bodies.append(body)
         stiffness = params["stiffness"] * MM ** 3 / length  # N m^2 -> kg mm^3 / s^2, over the segment
+        law = None if self.stiffening_curvature is None else stiffening(stiffness, self.stiffening_curvature * length / MM)
         for a, b in zip(bodies[:-1], bodies[1:]):
-            space.add(pymunk.PivotJoint(a, b, (length / 2, 0), (-length / 2, 0)),
-                      pymunk.DampedRotarySpring(a, b, 0.0, stiffness, 0.0))
+            spring = pymunk.DampedRotarySpring(a, b, 0.0, stiffness, 0.0)
+            if law is not None:
+                spring.torque_func = law
+            space.add(pymunk.PivotJoint(a, b, (length / 2, 0), (-length / 2, 0)), spring)
         tool = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         tool.position = (-1e6, -1e6)  # away until a push
-        space.add(tool, pymunk.Circle(tool, self.material.tool.radius * MM))
-        # the chain's stiffest bending mode: neighbours turning opposite ways, 4 k / I
-        omega = math.sqrt(4.0 * stiffness / bodies[0].moment)
+        stick = pymunk.Circle(tool, self.material.tool.radius * MM)
+        stick.friction = 1.0  # the pair's coefficient is the rope's `stick_friction`
+        space.add(tool, stick)
+        # the chain's stiffest bending mode: neighbours turning opposite ways, 4 k' / I, k' the law's
+        # steepest slope (k for the linear law, STIFFENED k for the stiffening one)
+        omega = math.sqrt(4.0 * stiffness * (1.0 if law is None else STIFFENED) / bodies[0].moment)
         self.dt = min(MAX_DT, STABILITY * 2.0 / omega)
         self.space, self.bodies, self.tool, self.length = space, bodies, tool, length
         self.push = None
@@ -147,3 +176,17 @@ class PymunkRopeScene:
         """[1, 3] the stick's axis at the height of the rope's centreline, m."""
         xy = self.tool_position(t)
         return np.array([[xy[0], xy[1], self.radius]])
+
+
+class StickyStickRopeScene(PymunkRopeScene):
+    """The pymunk rope pushed by a stick with Coulomb friction 0.5 against it: the stick drags the rope along
+    its surface, where the smooth stick of `sim/rope.py` only presses on it."""
+
+    stick_friction = 0.5
+
+
+class StiffeningRopeScene(PymunkRopeScene):
+    """The pymunk rope with a bending moment EI κ (1 + (κ/κ0)²) that stiffens with curvature κ (κ0 = 15 /m, a
+    bend of radius 6.7 cm; as a cable's jacket does), where `sim/rope.py` bends linearly."""
+
+    stiffening_curvature = 15.0

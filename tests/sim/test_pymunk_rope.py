@@ -97,3 +97,78 @@ def test_same_seed_same_episode_bytes():
     assert a.pushes[0].object.shape[1] == rope.particles.recorded
     for p, q in zip(a.pushes, b.pushes):
         assert p.object.tobytes() == q.object.tobytes() and p.tool.tobytes() == q.tool.tobytes()
+
+
+def test_the_stiffening_law_is_linear_for_small_bends_and_steeper_beyond_with_a_bounded_slope():
+    from sim.pymunk_rope import STIFFENED, stiffening
+
+    law, spring = stiffening(2.0, 0.1), pymunk.DampedRotarySpring(pymunk.Body(1, 1), pymunk.Body(1, 1), 0.0, 2.0, 0.0)
+    assert law(spring, 1e-4) == pytest.approx(2.0 * 1e-4, rel=1e-5)  # k θ for θ << θ0 (Chipmunk's sign)
+    assert law(spring, 0.05) == pytest.approx(2.0 * 0.05 * 1.25) and law(spring, -0.05) == -law(spring, 0.05)
+    assert law(spring, 0.1) == pytest.approx(2.0 * 0.2)  # 2 k θ0 at the knee
+    angles = np.linspace(-0.5, 0.5, 2001)
+    slope = np.diff([law(spring, a) for a in angles]) / np.diff(angles)
+    assert slope.min() > 2.0 * 0.99 and slope.max() <= 2.0 * STIFFENED * 1.001  # k to 4 k: continuous, stable
+
+
+def test_a_stiffening_cantilever_deflects_as_its_moment_curvature_law_integrates():
+    """Clamped as in the linear test, loaded so that the linear law's root curvature is twice the knee: the
+    tip deflection is the small-slope integral of the curvature that solves EI κ (1 + (κ/κ0)²) = M(s)."""
+    from scipy.optimize import brentq
+
+    from sim.pymunk_rope import StiffeningRopeScene
+
+    n, length, mass, tilt, ei, knee = 31, 0.2, 0.02, 0.05, 2e-3, 0.2
+    scene = StiffeningRopeScene(get_material("rope"), segments=n - 1)
+    scene.stiffening_curvature, scene.radius = knee, RADIUS
+    scene.lay(straight(n, length, axis=1), params(stiffness=ei, mass=mass, table_friction=0.0, table_tilt=tilt,
+                                                  damping=30.0))
+    first = scene.bodies[0]
+    for joint in (pymunk.PivotJoint(scene.space.static_body, first, tuple(first.position), (0, 0)),
+                  pymunk.GearJoint(scene.space.static_body, first, first.angle, 1.0)):
+        scene.space.add(joint)
+    scene.advance(2.0)
+    w = mass * 9.81 * math.sin(tilt) / length
+    span = length - length / (n - 1) / 2
+    s = np.linspace(0.0, span, 2001)
+    moment = w * (span - s) ** 2 / 2
+    assert moment[0] / ei > 1.9 * knee  # well past the knee at the root
+    kappa = np.array([brentq(lambda k: ei * k * (1 + (k / knee) ** 2) - m, 0.0, m / ei + 1e-12) if m > 0 else 0.0
+                      for m in moment])
+    expected = np.trapezoid(kappa * (span - s), s)
+    linear = w * span ** 4 / (8 * ei)
+    deflection = scene.positions()[-1, 0] - 0.3
+    assert expected < 0.75 * linear  # the law matters here
+    assert deflection == pytest.approx(expected, rel=0.08), (deflection, expected, linear)
+
+
+def test_a_sticky_stick_drags_a_rope_along_itself_where_a_smooth_one_only_presses():
+    """A stiff straight rope along x, pushed at its middle by a stick moving at 45 degrees: a smooth stick's
+    force is normal to the rope, so the rope moves across itself only; a stick with friction drags it along."""
+    from sim.pymunk_rope import StickyStickRopeScene
+
+    rope = get_material("rope")
+    along = []
+    for kind in (PymunkRopeScene, StickyStickRopeScene):
+        scene = kind(rope, segments=35)
+        scene.radius = RADIUS
+        scene.lay(straight(36, 0.28), params(stiffness=2e-3))
+        start = scene.positions()
+        mid = (start[17, :2] + start[18, :2]) / 2
+        scene.start_push(mid + [-0.02, -0.02], mid + [0.06, 0.06], 0.1, rope.tool.radius)
+        scene.advance(1.0)
+        scene.end_push()
+        moved = scene.positions()[:, :2].mean(axis=0) - start[:, :2].mean(axis=0)
+        assert moved[1] > 0.02  # pushed across itself either way
+        along.append(moved[0])
+    assert abs(along[0]) < 0.005 and along[1] > 0.02, along  # smooth: a few mm as the rope turns
+
+
+@pytest.mark.parametrize("simulator", ["pymunk_rope_sticky", "pymunk_rope_stiffening"])
+def test_the_variants_are_registered_simulators_that_record_episodes_deterministically(simulator):
+    from sim.episode import simulate_episode
+
+    rope = get_material("rope").recorded_by(simulator)
+    a, b = (simulate_episode(rope, 1, 11, "000000") for _ in range(2))
+    assert a.pushes[0].object.shape[1] == rope.particles.recorded
+    assert a.pushes[0].object.tobytes() == b.pushes[0].object.tobytes()
