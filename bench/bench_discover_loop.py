@@ -1,7 +1,7 @@
 """Benchmark: the whole discover loop at a profile, against an oracle trained with the hidden effect known.
 
     python bench/bench_discover_loop.py --model REF --effect NAME=VALUE [--profile quick] [--episodes 8] [--seed-base 424242]
-                                        [--oracle MODEL]
+                                        [--oracle MODEL] [--simulator NAME [--control-episodes 8]]
 
 Simulates measurements with the hidden effect, runs `discover` (compare -> diagnose -> add -> regenerate,
 retrain -> compare) with the registry edit going to a temporary copy, trains the oracle (warm-started
@@ -10,6 +10,11 @@ at its true value: the same total training budget) and compares it with the same
 measurements. Prints the answer, the measurement rollout Chamfer before / after / oracle, the share of
 the gap to the oracle that adding the effect closed (target >= 50%), and the loop's wall time (target
 <= 20 min at quick).
+
+A mismatched source (`--simulator pymunk_rope`): the measurements are recorded by another engine than the
+one the model was trained on, as a rig's are, and so is a control recording of the same source with no
+hidden effect (data seed SEED + 1), which `discover --control` takes as the null. The oracle is trained
+on the model's own simulator with the effect at its true value: what the loop can reach at best.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ def main() -> None:
     parser.add_argument("--seed-base", "--seed", dest="seed", type=int, default=424242,
                         help="the measurements' data seed")
     parser.add_argument("--oracle", help="an oracle model trained before (same profile, effect fixed at its value)")
+    parser.add_argument("--simulator", help="record the measurements (and a control recording) with this engine")
+    parser.add_argument("--control-episodes", type=int, default=8, help="objects of the control recording")
     args = parser.parse_args()
     from adaptigraph.settings import configure_environment
 
@@ -48,12 +55,19 @@ def main() -> None:
     effects = parse_effect(args.effect, material)
     tmp = tempfile.mkdtemp(prefix="bench-discover-")
     measurements = os.path.join(tmp, "hidden.h5")
-    write_measurements(material, effects, args.episodes, args.pushes, args.seed, measurements, workers=os.cpu_count() or 1)
+    source = material.recorded_by(args.simulator)
+    workers = os.cpu_count() or 1
+    write_measurements(source, effects, args.episodes, args.pushes, args.seed, measurements, workers=workers)
+    control = None
+    if args.simulator:
+        control = os.path.join(tmp, "control.h5")
+        write_measurements(source, {}, args.control_episodes, args.pushes, args.seed + 1, control, workers=workers)
     started = time.perf_counter()
     registry = os.path.join(tmp, "registry.yaml")
     shutil.copyfile(DEFAULT_PATH, registry)
     os.environ["ADAPTIGRAPH_REGISTRY"] = registry
-    loop = discover(model=args.model, measurements=measurements, profile=args.profile, pushes=args.estimate_pushes)
+    loop = discover(model=args.model, measurements=measurements, profile=args.profile, pushes=args.estimate_pushes,
+                    control=control)
     loop_seconds = time.perf_counter() - started
     os.environ.pop("ADAPTIGRAPH_REGISTRY")
     oracle = {"model_uri": args.oracle} if args.oracle else None
@@ -69,7 +83,8 @@ def main() -> None:
                            pushes=args.estimate_pushes)["summary"]["rollout_chamfer"]
     before = loop["before"]["rollout_chamfer"]
     after = loop["after"]["rollout_chamfer"] if loop["after"] else float("nan")
-    print(f"hidden {effects} (measurements: data seed {args.seed}); answer {loop['answer']}; ranking "
+    print(f"hidden {effects} (measurements: data seed {args.seed}, recorded by {source.simulator}"
+          f"{', control recording: data seed ' + str(args.seed + 1) if control else ''}); answer {loop['answer']}; ranking "
           + ", ".join(f"{r['effect']} {r['score']:+.3f}" for r in loop["ranking"]))
     print(f"measurement rollout Chamfer: before {before * 1e3:.1f} mm, after adding {after * 1e3:.1f} mm, "
           f"oracle {oracle_error * 1e3:.1f} mm; gap closed {(before - after) / (before - oracle_error):.0%} "
