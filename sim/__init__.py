@@ -5,8 +5,10 @@ Entries are import paths so that importing `sim` does not start taichi or pymunk
 
 from __future__ import annotations
 
+import ast
 import functools
 import importlib
+from pathlib import Path
 
 from registry import Material, RegistryError
 
@@ -14,6 +16,8 @@ SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_
           "pymunk_rope_sticky": "sim.pymunk_rope:StickyStickRopeScene",
           "pymunk_rope_stiffening": "sim.pymunk_rope:StiffeningRopeScene"}
 PUSH_SAMPLERS = {"push_through": "sim.pushes:sample_push_through"}
+TABLES = ("SCENES", "PUSH_SAMPLERS")  # the registration tables: one entry per simulator or sampler
+PACKAGE = Path(__file__).parent
 
 
 def _resolve(table: dict[str, str], kind: str, name: str):
@@ -51,3 +55,58 @@ def outline(material: Material, points, ordered: bool = False):
 
 def push_sampler(name: str):
     return _resolve(PUSH_SAMPLERS, "push sampler", name)
+
+
+def sources_for(simulator: str, sampler: str, roots: tuple[str, ...] = ("sim.dataset",),
+                package: Path = PACKAGE) -> dict[str, str]:
+    """{file: source} of the sim code a material's data depend on: `roots`, the modules of its simulator
+    and push sampler (registered names), and every sim module those import (read statically,
+    transitively). This file counts without its registration tables, plus the two entries resolved: a
+    key over these changes with the material's own simulator, not when another material's scene is added."""
+    init = ast.parse((package / "__init__.py").read_text())
+    tables, rest = {}, []
+    for node in init.body:
+        names = [t.id for t in getattr(node, "targets", []) if isinstance(t, ast.Name)]
+        if len(names) == 1 and names[0] in TABLES:
+            tables[names[0]] = ast.literal_eval(node.value)
+        else:
+            rest.append(node)
+    entries = []
+    for table, kind, name in (("SCENES", "simulator", simulator), ("PUSH_SAMPLERS", "push sampler", sampler)):
+        if name not in tables[table]:
+            raise RegistryError(f"unknown {kind} {name!r} (registered: {', '.join(sorted(tables[table]))})")
+        entries.append(f"{table}[{name!r}] = {tables[table][name]!r}")
+    out = {"__init__.py": ast.unparse(ast.Module(rest, type_ignores=[])) + "\n" + "\n".join(entries)}
+    todo = [*roots, *(entry.split(" = ")[1].strip("'").split(":")[0] for entry in entries)]
+    while todo:
+        module = todo.pop()
+        path = _module_file(module, package)
+        key = str(path.relative_to(package))
+        if module == "sim" or key in out:
+            continue
+        text = path.read_text()
+        out[key] = text
+        todo += _sim_imports(ast.parse(text), package)
+    return out
+
+
+def _module_file(module: str, package: Path) -> Path:
+    parts = module.split(".")[1:]
+    if not parts:
+        return package / "__init__.py"
+    path = package.joinpath(*parts)
+    return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+
+
+def _sim_imports(tree: ast.Module, package: Path) -> list[str]:
+    """The sim modules a module imports anywhere in it (`from sim import x` counts x when it is a module)."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            if node.module == "sim":
+                found += [f"sim.{a.name}" for a in node.names if _module_file(f"sim.{a.name}", package).exists()]
+            elif node.module.startswith("sim."):
+                found.append(node.module)
+        elif isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name.startswith("sim.")]
+    return found

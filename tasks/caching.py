@@ -24,12 +24,38 @@ def code_digest(*modules: str) -> str:
     return digest.hexdigest()
 
 
+@functools.cache
+def _simulation_digest(simulator: str, sampler: str, roots: tuple[str, ...]) -> str:
+    from sim import sources_for
+
+    digest = hashlib.sha256()
+    for name, text in sorted(sources_for(simulator, sampler, roots).items()):
+        digest.update(name.encode())
+        digest.update(text.encode())
+    return digest.hexdigest()
+
+
+def simulation_digest(material, roots: tuple[str, ...] = ("sim.dataset",)) -> str:
+    """sha256 over the sim code that makes `material`'s data (a Material or its JSON): its own simulator and
+    push sampler and what they import, not other materials' scenes (`sim.sources_for`)."""
+    from registry import Material
+
+    if isinstance(material, str):
+        material = Material.model_validate_json(material)
+    return _simulation_digest(material.simulator, material.interaction.sampler, tuple(roots))
+
+
 def code_policy(*modules: str, ignore: tuple[str, ...] = ()) -> CachePolicy:
     """INPUTS (less `ignore`) + TASK_SOURCE + a digest of `modules`' source."""
     inputs = INPUTS
     for name in ignore:
         inputs = inputs - name
     return inputs + TASK_SOURCE + CacheKeyFnPolicy(cache_key_fn=lambda *_: code_digest(*modules))
+
+
+def simulation_policy(roots: tuple[str, ...] = ("sim.dataset",), parameter: str = "material_json") -> CachePolicy:
+    """A key part over the sim code of the material in `parameter` (its JSON): `simulation_digest`."""
+    return CacheKeyFnPolicy(cache_key_fn=lambda _ctx, params: simulation_digest(params[parameter], roots))
 
 
 def material_declarations(names) -> str:

@@ -9,20 +9,23 @@ from prefect.cache_policies import CacheKeyFnPolicy
 
 from adaptigraph.hashing import file_sha256, value_sha256
 from registry import Material, get_profile
-from tasks.caching import code_digest, code_policy
+from tasks.caching import code_digest, code_policy, simulation_digest
 from tasks.progress import stage_logger
 
-DATA_CODE = ("sim", "registry", "adaptigraph.episodes", "adaptigraph.pointcloud")
+DATA_CODE = ("registry", "adaptigraph.episodes", "adaptigraph.pointcloud")  # + the material's own sim code
 
 
 def dataset_name(material: Material, profile: str, seed: int, effects: dict | None) -> str:
-    """File name keyed by everything that determines the bytes, the simulator's source included."""
-    key = value_sha256([material.simulation_view(), profile, seed, effects or {}, code_digest(*DATA_CODE)])
+    """File name keyed by everything that determines the bytes, the simulator's source included (its own:
+    a scene added for another material changes no key)."""
+    key = value_sha256([material.simulation_view(), profile, seed, effects or {}, code_digest(*DATA_CODE),
+                        simulation_digest(material)])
     return f"{material.name}-{profile}-seed{seed}-{key[:16]}.h5"
 
 
 def _simulation_key(context, parameters: dict) -> str:
-    return value_sha256(Material.model_validate_json(parameters["material_json"]).simulation_view())
+    material = Material.model_validate_json(parameters["material_json"])
+    return value_sha256([material.simulation_view(), simulation_digest(material)])
 
 
 def reference_ok(ref: dict) -> bool:

@@ -15,7 +15,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from adaptigraph.hashing import file_sha256, value_sha256
-from tasks.caching import code_digest, code_policy
+from tasks.caching import code_digest, code_policy, simulation_digest, simulation_policy
 from tasks.tracking import (
     flat,
     log_json,
@@ -27,8 +27,9 @@ from tasks.tracking import (
 
 COMPARE_CODE = ("adaptigraph.discovery", "adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes",
                 "adaptigraph.metrics")
-PROBE_CODE = ("adaptigraph.discovery", "sim", "registry", "adaptigraph.episodes", "adaptigraph.metrics",
-              "adaptigraph.pointcloud")
+PROBE_CODE = ("adaptigraph.discovery", "registry", "adaptigraph.episodes", "adaptigraph.metrics",
+              "adaptigraph.pointcloud")  # + the material's own sim code (PROBE_SIM)
+PROBE_SIM = ("sim.replay", "sim.dataset")  # replays, and null objects simulated
 NULL_PROBE_OBJECTS = 6  # simulated objects without a hidden effect the physics null is measured on
 NULL_PROBE_SEED = 1_000_003  # their seed: far from the seeds of data sets and measurements
 
@@ -142,8 +143,8 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
             "estimates": {k: {"phi": v["phi"]} for k, v in comparison.estimates.items()}}
 
 
-@task(name="null_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
-      result_serializer="json")
+@task(name="null_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)) + simulation_policy(PROBE_SIM),
+      persist_result=True, result_serializer="json")
 def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_config: dict, workers: int = 1) -> dict:
     """The physics probe on freshly simulated objects with every effect at its default (no hidden effect):
     what fitting freedom alone buys. Independent of any model or measurement, so one serves them all."""
@@ -155,7 +156,8 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
     profile = Profile(description="null", episodes=objects, pushes=pushes)
     episodes = list(simulate_episodes(material, profile, seed, workers))
     result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
-    key = value_sha256([material_json, objects, pushes, seed, probe_config, code_digest(*PROBE_CODE)])[:16]
+    key = value_sha256([material_json, objects, pushes, seed, probe_config, code_digest(*PROBE_CODE),
+                      simulation_digest(material_json, PROBE_SIM)])[:16]
     path = write_json(probe_to_dict(result), results_file(f"null-probe-{key}.json"))
     return {"path": str(path), "sha256": file_sha256(path),
             "kind": f"{objects} objects simulated without a hidden effect, pushed as the measurements were"}
@@ -172,13 +174,14 @@ def _probe_file(material_json: str, ref: dict, probe_config: dict, workers: int,
         raise RegistryError(f"{ref['path']}: {what} of {file_material!r}, not {material.name!r}")
     _check_tool(material, episodes, ref["path"])
     result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
-    key = value_sha256([material_json, ref["sha256"], probe_config, code_digest(*PROBE_CODE)])[:16]
+    key = value_sha256([material_json, ref["sha256"], probe_config, code_digest(*PROBE_CODE),
+                      simulation_digest(material_json, PROBE_SIM)])[:16]
     path = write_json(probe_to_dict(result), results_file(f"{prefix}-{key}.json"))
     return {"path": str(path), "sha256": file_sha256(path)}, len(episodes)
 
 
-@task(name="control_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
-      result_serializer="json")
+@task(name="control_probe", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)) + simulation_policy(PROBE_SIM),
+      persist_result=True, result_serializer="json")
 def control_probe(material_json: str, control: dict, probe_config: dict, workers: int = 1) -> dict:
     """The physics probe on a control recording the user supplies (objects on the same rig, nothing
     changed): what fitting freedom buys on data that carry the rig's mismatch but no missing effect."""
@@ -186,15 +189,16 @@ def control_probe(material_json: str, control: dict, probe_config: dict, workers
     return {**ref, "kind": f"the control recording {Path(control['path']).name} ({objects} objects)"}
 
 
-@task(name="probe_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)), persist_result=True,
-      result_serializer="json")
+@task(name="probe_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("workers",)) + simulation_policy(PROBE_SIM),
+      persist_result=True, result_serializer="json")
 def probe_measurements(material_json: str, measurements: dict, probe_config: dict, workers: int = 1) -> dict:
     """The physics probe of the measurements: base fit and every candidate's fit and gain (no null yet).
     Cached on the file's content, so diagnosing it again against another null replays nothing."""
     return _probe_file(material_json, measurements, probe_config, workers, "measurements", "probe")[0]
 
 
-@task(name="diagnose_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("parent_run_id", "model_view", "tracking")),
+@task(name="diagnose_measurements", cache_policy=code_policy(*PROBE_CODE, ignore=("parent_run_id", "model_view", "tracking"))
+      + simulation_policy(PROBE_SIM),
       persist_result=True, result_serializer="json")
 def diagnose_measurements(material_json: str, measurements: dict, measured: dict, null: dict, probe_config: dict,
                           model_view: dict | None = None, parent_run_id: str | None = None,

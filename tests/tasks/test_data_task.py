@@ -52,10 +52,10 @@ def test_deleted_file_regenerates(first, out):
 
 
 def test_changed_simulator_source_regenerates(first, out, monkeypatch):
-    real = tasks.caching.code_digest
-    changed = lambda *modules: real(*modules) + "-edited"  # noqa: E731 - what an edit of sim/ does to the digest
-    monkeypatch.setattr(tasks.caching, "code_digest", changed)
-    monkeypatch.setattr(tasks.data, "code_digest", changed)
+    real = tasks.caching.simulation_digest
+    changed = lambda *a, **k: real(*a, **k) + "-edited"  # noqa: E731 - what an edit of sim/rope.py does to it
+    monkeypatch.setattr(tasks.caching, "simulation_digest", changed)
+    monkeypatch.setattr(tasks.data, "simulation_digest", changed)
     again = generate(material="rope", profile="tiny", seed=11, out=out, workers=1, progress=False)
     assert again["cache_hit"] is False and again["path"] != first["path"]
     assert again["sha256"] == first["sha256"]  # same simulator really, so same bytes
@@ -85,3 +85,54 @@ def test_model_only_registry_sections_do_not_change_the_data_key():
     resampled = rope.with_ranges({"stiffness": (1e-4, 1e-3)})
     assert tasks.data.dataset_name(regraphed, "tiny", 0, None) == tasks.data.dataset_name(rope, "tiny", 0, None)
     assert tasks.data.dataset_name(resampled, "tiny", 0, None) != tasks.data.dataset_name(rope, "tiny", 0, None)
+
+
+@pytest.fixture
+def sim_copy(tmp_path, monkeypatch):
+    """A copy of the sim package that the data keys read their sources from."""
+    import functools
+    import shutil
+
+    import sim
+
+    copy = tmp_path / "sim"
+    shutil.copytree(sim.PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(sim, "sources_for", functools.partial(sim.sources_for, package=copy))
+    tasks.caching._simulation_digest.cache_clear()
+    yield copy
+    tasks.caching._simulation_digest.cache_clear()
+
+
+def test_a_scene_added_for_another_material_leaves_every_rope_data_key(sim_copy):
+    """A new material is a registry entry, a scene module and a table entry in sim/__init__.py: none of
+    it is rope code, so every cached rope data set stays a hit (and the models keyed on their contents)."""
+    from registry import get_material
+
+    rope, pymunk = get_material("rope"), get_material("rope").recorded_by("pymunk_rope")
+
+    def keys():
+        tasks.caching._simulation_digest.cache_clear()
+        return (tasks.data.dataset_name(rope, "tiny", 0, None), tasks.data.dataset_name(pymunk, "tiny", 0, None),
+                tasks.caching.simulation_digest(rope, ("sim.replay", "sim.dataset")))
+
+    before = keys()
+    (sim_copy / "box_scene.py").write_text("from sim.pymunk_rope import MM\n\nclass BoxScene:\n    pass\n")
+    init = sim_copy / "__init__.py"
+    init.write_text(init.read_text().replace('SCENES = {', 'SCENES = {"pymunk_box": "sim.box_scene:BoxScene", '))
+    assert "pymunk_box" in init.read_text() and keys() == before
+    (sim_copy / "pymunk_rope.py").write_text((sim_copy / "pymunk_rope.py").read_text() + "\n# edited\n")
+    after = keys()
+    assert after[0] == before[0] and after[2] == before[2] and after[1] != before[1]  # only pymunk's own
+    (sim_copy / "rope.py").write_text((sim_copy / "rope.py").read_text() + "\n# edited\n")  # imported by rope_scene
+    assert keys()[0] != before[0] and keys()[2] != before[2]
+    assert "maxsize=4" in init.read_text()
+    init.write_text(init.read_text().replace("maxsize=4", "maxsize=5"))  # the shared code counts
+    assert keys()[1] != after[1]
+
+
+def test_an_unregistered_simulator_has_no_sources():
+    from registry import RegistryError
+    from sim import sources_for
+
+    with pytest.raises(RegistryError, match=r"unknown simulator 'mujoco_rope' \(registered: pymunk_rope"):
+        sources_for("mujoco_rope", "push_through")
