@@ -1,6 +1,7 @@
 """Simulators and interaction samplers, registered by name (the registry refers to these names).
 
-Entries are import paths so that importing `sim` does not start taichi or pymunk.
+Entries are import paths so that importing `sim` does not start taichi or pymunk. A scene class is a
+`sim.scene.Scene` (its members, shapes and units are documented there).
 """
 
 from __future__ import annotations

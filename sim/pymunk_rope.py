@@ -53,8 +53,8 @@ def stiffening(k: float, knee: float):
 
 
 class PymunkRopeScene:
-    """Builds each episode's rope from sampled geometry and drives the stick (the `sim.rope_scene` members
-    an episode needs: reset, positions, start_push, advance, end_push, tool_particles)."""
+    """Builds each episode's rope from sampled geometry and drives the stick (a `sim.scene.Scene` without
+    `place`: it records, it does not replay)."""
 
     parameters = frozenset({"stiffness", "table_friction", "mass", "damping", "table_tilt"})
     stick_friction = 0.0  # Coulomb coefficient between stick and rope: smooth, as in sim/rope.py

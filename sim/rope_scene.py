@@ -27,12 +27,13 @@ def centreline(points: np.ndarray, count: int, ordered: bool = False) -> np.ndar
 
 
 class RopeScene:
-    """Builds each episode's rope from sampled geometry and drives the stick."""
+    """Builds each episode's rope from sampled geometry and drives the stick (a `sim.scene.Scene`)."""
+
+    parameters = RopeSimulator.parameters
 
     def __init__(self, material: Material):
         self.material = material
         self.sim = RopeSimulator(max_particles=material.particles.simulated)
-        self.parameters = self.sim.parameters
         self.radius = 0.0
 
     def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:

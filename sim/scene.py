@@ -1,0 +1,69 @@
+"""What a scene is: the members that recording (`sim/episode.py`), replay (`sim/replay.py`), interactive
+estimation (`adaptigraph/estimation/interactive.py`) and outlines (`sim.outline`) call on one.
+
+A simulator is registered by name in `sim.SCENES` as the import path of a class satisfying `Scene`;
+`tests/sim/test_scene_protocol.py` checks every registered class against it. Positions are in metres
+in the table frame (z up, the table at z = 0); times in seconds.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from registry import Material
+
+
+@runtime_checkable
+class Scene(Protocol):
+    """Required: one object on the table and one tool, built once per process for a material."""
+
+    parameters: ClassVar[frozenset[str]]  # the physical parameters it simulates: every property and effect
+    # the registry declares for a material it records must be among them (checked by `sim.build_scene`)
+
+    def __init__(self, material: Material) -> None: ...
+
+    def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:
+        """A new object from sampled `geometry` (the registry's geometry names) with `params` (every name
+        in `parameters`, registry units), at a random pose drawn from `rng`, settled at rest."""
+
+    def positions(self) -> np.ndarray:
+        """[N, 3] the simulated particles now, N = the registry's `particles.simulated`, in a fixed order."""
+
+    def start_push(self, start: np.ndarray, end: np.ndarray, speed: float | None = None,
+                   radius: float | None = None) -> None:
+        """The tool goes down at `start` ([2] m) and moves straight to `end` ([2] m) at `speed` (m/s; the
+        registry's first push speed when None); `radius` (m) replaces the registry's tool radius."""
+
+    def advance(self, duration: float) -> None:
+        """Simulate `duration` s (the tool moving along its push, then at rest at its end)."""
+
+    def end_push(self) -> None:
+        """Lift the tool off: the object no longer touches it."""
+
+    def tool_particles(self, t: float) -> np.ndarray:
+        """[M, 3] the tool's particles `t` s after the push started, M = the registry's `tool.particles`."""
+
+
+@runtime_checkable
+class Replayable(Protocol):
+    """Optional: rebuild the object from an observed frame, so a recorded push can be replayed (the
+    physics probe of `diagnose` and `sim.replay` need it; a scene without it only records)."""
+
+    def place(self, points: np.ndarray, params: dict[str, float]) -> None:
+        """The object at rest through the observed `points` ([K, 3] m, any count, any order) with `params`."""
+
+
+@runtime_checkable
+class Outlined(Protocol):
+    """Optional: the object's shape independent of how its points were sampled (a rope's centreline), for
+    comparing point sets of different counts; without it the points themselves are the shape."""
+
+    @staticmethod
+    def outline(points: np.ndarray, ordered: bool = False) -> np.ndarray:
+        """[K, 3] m the shape through `points` ([N, 3] m; `ordered`: in the simulator's particle order)."""
+
+
+REQUIRED = ("reset", "positions", "start_push", "advance", "end_push", "tool_particles")
+OPTIONAL = {"place": Replayable, "outline": Outlined}
