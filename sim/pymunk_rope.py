@@ -24,9 +24,9 @@ import math
 import numpy as np
 
 from registry import Material
+from sim.pymunk_stick import MM, KinematicStick
 from sim.rope_layout import laid_rope
 
-MM = 1000.0  # mm per m
 GRAVITY = 9.81 * MM  # mm/s^2
 MAX_DT = 1.0 / 600.0  # s
 STABILITY = 0.25  # of the explicit step's limit 2/omega: pymunk integrates a rotary spring's torque explicitly
@@ -52,7 +52,7 @@ def stiffening(k: float, knee: float):
     return torque
 
 
-class PymunkRopeScene:
+class PymunkRopeScene(KinematicStick):
     """Builds each episode's rope from sampled geometry and drives the stick (a `sim.scene.Scene` without
     `place`: it records, it does not replay)."""
 
@@ -65,7 +65,6 @@ class PymunkRopeScene:
         self.material, self.segments = material, segments or material.particles.simulated - 1
         self.space = None
         self.radius = 0.0
-        self.time = 0.0
 
     # ---- set-up -------------------------------------------------------------------------
     def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:
@@ -125,6 +124,7 @@ class PymunkRopeScene:
         omega = math.sqrt(4.0 * stiffness * (1.0 if law is None else STIFFENED) / bodies[0].moment)
         self.dt = min(MAX_DT, STABILITY * 2.0 / omega)
         self.space, self.bodies, self.tool, self.length = space, bodies, tool, length
+        self.tool_height = self.radius  # the stick's particle at the rope's centreline
         self.push = None
         self._set_damping(params["damping"])
 
@@ -138,44 +138,6 @@ class PymunkRopeScene:
         ends = [b.local_to_world((-half, 0)) for b in self.bodies] + [self.bodies[-1].local_to_world((half, 0))]
         xy = np.array([(p.x, p.y) for p in ends]) / MM
         return np.concatenate([xy, np.full((len(xy), 1), self.radius)], axis=1)
-
-    def start_push(self, start: np.ndarray, end: np.ndarray, speed: float | None = None,
-                   radius: float | None = None) -> None:
-        """The stick goes down at `start` and moves to `end` at `speed` (the registry's first unless given)."""
-        start, end = np.asarray(start, float), np.asarray(end, float)
-        travel = float(np.linalg.norm(end - start))
-        self.push = (start, (end - start) / travel if travel > 0 else np.array([1.0, 0.0]), travel,
-                     speed or self.material.interaction.push_speed(0))
-        self.time = 0.0
-        self.tool.position = tuple(start * MM)
-        self.tool.velocity = (0.0, 0.0)
-        self.space.reindex_shapes_for_body(self.tool)
-
-    def tool_position(self, t: float) -> np.ndarray:
-        start, direction, travel, speed = self.push
-        return start + direction * min(max(speed * t, 0.0), travel)
-
-    def advance(self, duration: float) -> None:
-        steps = max(1, int(math.ceil(duration / self.dt - 1e-9)))
-        dt = duration / steps
-        for _ in range(steps):
-            if self.push is not None:  # the stick moves exactly along its path, ending at its end
-                target = self.tool_position(self.time + dt) * MM
-                here = np.array(self.tool.position)
-                self.tool.velocity = tuple((target - here) / dt)
-            self.space.step(dt)
-            self.time += dt
-
-    def end_push(self) -> None:
-        self.push = None
-        self.tool.velocity = (0.0, 0.0)
-        self.tool.position = (-1e6, -1e6)
-        self.space.reindex_shapes_for_body(self.tool)
-
-    def tool_particles(self, t: float) -> np.ndarray:
-        """[1, 3] the stick's axis at the height of the rope's centreline, m."""
-        xy = self.tool_position(t)
-        return np.array([[xy[0], xy[1], self.radius]])
 
 
 class StickyStickRopeScene(PymunkRopeScene):
