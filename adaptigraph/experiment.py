@@ -224,13 +224,15 @@ def resolve_paths(spec: ExperimentSpec, folder: Path) -> ExperimentSpec:
     return spec.model_copy(update={"discovery": spec.discovery.model_copy(update={"measurements": found})})
 
 
-def training_settings_of(spec: ExperimentSpec, seed: int) -> tuple[dict, dict]:
-    """The spec's training settings at `seed`: its profile's budget and model size, with the values the
-    spec's `training` section sets (epochs, batch size, learning rate, model size) in their place."""
+def training_settings_of(spec: ExperimentSpec, material: str, seed: int) -> tuple[dict, dict]:
+    """The spec's training settings for `material` at `seed`: the budget and model size the registry
+    declares for its profile, with the values the spec's `training` section sets (epochs, batch size,
+    learning rate, model size) in their place."""
     from adaptigraph.dynamics.config import training_settings
+    from registry import get_material
 
     t = spec.training
-    train_config, overrides = training_settings(spec.profile, t.epochs, seed)
+    train_config, overrides = training_settings(get_material(material), spec.profile, t.epochs, seed)
     train_config.update({k: v for k, v in (("batch_size", t.batch_size), ("learning_rate", t.learning_rate))
                          if v is not None})
     overrides.update({k: v for k, v in t.model.model_dump().items() if v is not None})

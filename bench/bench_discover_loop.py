@@ -74,7 +74,7 @@ def main() -> None:
     if oracle is None:
         data = generate(material=material.name, profile=args.profile, effects=effects)
         info = describe_model(args.model)
-        config, overrides = training_settings(args.profile, None, 0, warm=True)  # the loop's retraining budget
+        config, overrides = training_settings(material, args.profile, None, 0, warm=True)  # the loop's retraining budget
         config["threads"] = os.cpu_count() or 1
         oracle = train_model(datasets=[dataset_ref(data)], variant=info["variant"], profile=args.profile,
                              train_config=config, overrides=info.get("overrides", overrides),

@@ -12,6 +12,7 @@ from prefect import flow
 from adaptigraph.dynamics.config import training_settings
 from adaptigraph.hashing import file_sha256
 from flows.models import warm_start_ref
+from registry import get_material
 from tasks.discovery import (
     add_effect,
     NULL_PROBE_OBJECTS,
@@ -87,7 +88,6 @@ def diagnose(model: str, measurements: str, pushes: int = ESTIMATION_PUSHES, tri
     """
     from adaptigraph.discovery.measurements import null_material
     from adaptigraph.episodes import EpisodeReader
-    from registry import get_material
 
     start = time.perf_counter()
     compared = compare(model=model, measurements=measurements, pushes=pushes, trials=trials, seed=seed,
@@ -150,7 +150,7 @@ def discover(model: str, measurements: str, profile: str = "quick", pushes: int 
             parent.log_params({"added_effect": found["answer"], "registry": added["registry"]})
             data = generate(material=material, profile=profile, seed=seed, progress=progress)
             # warm-started from the model before: it keeps what that model learned and learns the new input
-            train_config, overrides = training_settings(profile, epochs, seed, warm=True)
+            train_config, overrides = training_settings(get_material(material), profile, epochs, seed, warm=True)
             overrides = info.get("overrides", overrides)  # the base model's network, so its weights fit
             train_config["threads"] = os.cpu_count() or 1  # one model trains here, not two side by side
             trained, hit = cached_call(train_model, model_ok, datasets=[dataset_ref(data)], variant=info["variant"],

@@ -9,6 +9,7 @@ from prefect.futures import as_completed
 
 from adaptigraph.dynamics.config import ModelInputError, training_settings
 from flows.common import cached_call, refresh_requested
+from registry import get_material
 from flows.estimation import estimate
 from flows.generate import generate
 from tasks.estimation import held_out_objects
@@ -125,7 +126,7 @@ def train(material: str, profile: str = "quick", variant: str = "ours", seed: in
     start = time.perf_counter()
     init = warm_start_ref(init_model) if init_model else None
     data = generate(material=material, profile=profile, seed=seed, progress=progress)
-    train_config, overrides = training_settings(profile, epochs, seed, warm=init is not None)
+    train_config, overrides = training_settings(get_material(material), profile, epochs, seed, warm=init is not None)
     if init:  # the base model's network, so its weights fit
         overrides = describe_model(init["model_uri"]).get("overrides", overrides)
     dataset = dataset_ref(data)
@@ -159,7 +160,7 @@ def demo(material: str = "rope", profile: str = "quick", seed: int = 0, seeds: i
     `seeds` training seeds, and estimates of held-out objects' properties."""
     start = time.perf_counter()
     data = generate(material=material, profile=profile, seed=seed, progress=progress)
-    train_config, overrides = training_settings(profile, None, seed)
+    train_config, overrides = training_settings(get_material(material), profile, None, seed)
     trained = train_variants([dataset_ref(data)], ["ours", "separate_gnn"], profile, train_config, overrides, progress)
     ours, hit = trained["ours"]
     evaluation = evaluate(model=ours["model_uri"], seeds=seeds, progress=progress)

@@ -148,7 +148,7 @@ def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[
     if "train" not in stages:
         return out
     dataset = dataset_ref(data)
-    train_config, overrides = training_settings_of(spec, seed)
+    train_config, overrides = training_settings_of(spec, material, seed)
     wanted = list(spec.training.variants)
     if "evaluate" in stages:
         wanted += [v for v in baseline_variants([dataset]) if v not in wanted]

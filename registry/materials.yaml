@@ -80,7 +80,12 @@ materials:
     estimation:
       cost: chamfer            # point sets without correspondence: Chamfer between outcomes
     profiles:
-      tiny: {description: "tests: seconds", episodes: 4, pushes: 2}
-      small: {description: "discovery tests: a model that learns something in a minute", episodes: 16, pushes: 3}
-      quick: {description: "demo: minutes", episodes: 200, pushes: 5}
-      paper: {description: "the paper's scale", episodes: 1000, pushes: 5}
+      # training: the budget of a model trained on the profile's data (TrainConfig fields); model: its size
+      tiny: {description: "tests: seconds", episodes: 4, pushes: 2,
+             training: {epochs: 1, batch_size: 8}, model: {hidden: 16, propagation_steps: 1, mlp_layers: 1}}
+      small: {description: "discovery tests: a model that learns something in a minute", episodes: 16, pushes: 3,
+              training: {epochs: 6}, model: {hidden: 24, propagation_steps: 2, mlp_layers: 1}}
+      # quick: ~21 min, two variants side by side a core each (at 8 epochs the validation loss still fell ~7%
+      # an epoch: 3.14 at 8, 2.06 at 20); paper: ~2 h per model, two side by side
+      quick: {description: "demo: minutes", episodes: 200, pushes: 5, training: {epochs: 20, threads: 1}}
+      paper: {description: "the paper's scale", episodes: 1000, pushes: 5, training: {epochs: 30, threads: 1}}

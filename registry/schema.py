@@ -175,6 +175,15 @@ class Profile(_Frozen):
     description: str = ""
     episodes: int = Field(ge=1)
     pushes: int = Field(ge=1, description="interactions per episode")
+    training: dict[Name, float | int | str] = Field(
+        default_factory=dict, description="the training budget of models trained on these data: fields of "
+        "adaptigraph.dynamics.config.TrainConfig (epochs, batch_size, threads, ...); the rest keep its defaults")
+    model: dict[Name, int] = Field(default_factory=dict, description="model size: fields of ModelConfig "
+                                   "(hidden, propagation_steps, mlp_layers); the rest keep its defaults")
+
+    def data_view(self) -> dict:
+        """What decides the simulated data (not how a model trains on them)."""
+        return self.model_dump(mode="json", exclude={"training", "model"})
 
 
 MODEL_SECTIONS = {"steps", "graph", "estimation"}  # read by the model only; editing them never regenerates data
@@ -210,7 +219,8 @@ class Material(_Frozen):
 
     def simulation_view(self) -> dict:
         """The declarations that determine simulated data (not how a model reads them)."""
-        return self.model_dump(mode="json", exclude=MODEL_SECTIONS)
+        view = self.model_dump(mode="json", exclude=MODEL_SECTIONS | {"profiles"})
+        return {**view, "profiles": {name: p.data_view() for name, p in self.profiles.items()}}
 
     def physical_parameters(self, properties: dict[str, float], effects: dict[str, float] | None = None) -> dict[str, float]:
         """Every simulator parameter: effect defaults, overridden by `effects`, plus the properties."""

@@ -6,7 +6,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from registry import Material
+from registry import Material, RegistryError, get_profile
 
 
 class ModelInputError(ValueError):
@@ -143,14 +143,6 @@ VARIANTS = {
     "unified_gnn": {"use_material": False, "use_properties": False},  # one for all materials, no φ
 }
 
-# Training budget and model size per data profile: experiment files override these.
-PROFILES = {
-    "tiny": (TrainConfig(epochs=1, batch_size=8), {"hidden": 16, "propagation_steps": 1, "mlp_layers": 1}),  # tests
-    "small": (TrainConfig(epochs=6), {"hidden": 24, "propagation_steps": 2, "mlp_layers": 1}),  # discovery tests
-    "quick": (TrainConfig(epochs=20, threads=1), {}),  # ~21 min; two variants train side by side, a core each
-    # (at 8 epochs the validation loss was still falling by ~7% an epoch: 3.14 at 8, 2.06 at 20)
-    "paper": (TrainConfig(epochs=30, threads=1), {}),  # ~2 h per model, two side by side
-}
 WARM_START_EPOCHS = 0.4  # of the profile's epochs, for a model warm-started from one trained on the same
 # material (retraining after an effect was added): it starts from what the base model learned
 
@@ -160,10 +152,24 @@ def warm_epochs(epochs: int) -> int:
     return max(1, math.ceil(WARM_START_EPOCHS * epochs))
 
 
-def training_settings(profile: str, epochs: int | None, seed: int, warm: bool = False) -> tuple[dict, dict]:
-    """The profile's training budget and model size as plain dicts (TrainConfig fields, model overrides);
-    `epochs` overrides the budget; `warm`: fewer epochs for a warm start (`warm_epochs`)."""
-    config, overrides = PROFILES.get(profile, PROFILES["quick"])
+def profile_budget(material: Material, profile: str) -> tuple[TrainConfig, dict]:
+    """The training budget and model size the registry declares for `material`'s data `profile` (its
+    `training` and `model`); an unknown profile or setting is a RegistryError naming it."""
+    spec = get_profile(material, profile)
+    for section, known in (("training", TrainConfig), ("model", ModelConfig)):
+        fields = {f.name for f in dataclasses.fields(known)} - {"materials", "seed"}
+        for key in getattr(spec, section):
+            if key not in fields:
+                raise RegistryError(f"material {material.name!r}: profiles.{profile}.{section}.{key}: not a "
+                                    f"{known.__name__} setting (known: {', '.join(sorted(fields))})")
+    return TrainConfig(**spec.training), dict(spec.model)
+
+
+def training_settings(material: Material, profile: str, epochs: int | None, seed: int,
+                      warm: bool = False) -> tuple[dict, dict]:
+    """`material`'s profile budget and model size (`profile_budget`) as plain dicts (TrainConfig fields, model
+    overrides); `epochs` overrides the budget; `warm`: fewer epochs for a warm start (`warm_epochs`)."""
+    config, overrides = profile_budget(material, profile)
     if not epochs and warm:
         epochs = warm_epochs(config.epochs)
     config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))

@@ -194,10 +194,11 @@ def test_compare_rejects_measurements_made_with_another_tool(setup, tmp_path, ca
 
 
 def test_a_warm_start_trains_a_share_of_the_profiles_epochs_unless_told():
-    from adaptigraph.dynamics.config import PROFILES, WARM_START_EPOCHS
-    from adaptigraph.dynamics.config import training_settings
+    from adaptigraph.dynamics.config import WARM_START_EPOCHS, training_settings
+    from registry import get_material
 
-    full = PROFILES["quick"][0].epochs
-    assert training_settings("quick", None, 0)[0]["epochs"] == full
-    assert training_settings("quick", None, 0, warm=True)[0]["epochs"] == int(-(-WARM_START_EPOCHS * full // 1)) < full
-    assert training_settings("quick", 3, 0, warm=True)[0]["epochs"] == 3
+    rope = get_material("rope")
+    full = rope.profiles["quick"].training["epochs"]
+    assert training_settings(rope, "quick", None, 0)[0]["epochs"] == full
+    assert training_settings(rope, "quick", None, 0, warm=True)[0]["epochs"] == int(-(-WARM_START_EPOCHS * full // 1)) < full
+    assert training_settings(rope, "quick", 3, 0, warm=True)[0]["epochs"] == 3

@@ -14,7 +14,7 @@ import dataclasses
 from adaptigraph.discovery.compare import compare_episodes
 from adaptigraph.discovery.measurements import write_measurements
 from adaptigraph.discovery.probe import ProbeConfig, probe
-from adaptigraph.dynamics.config import PROFILES, warm_epochs
+from adaptigraph.dynamics.config import profile_budget, warm_epochs
 from adaptigraph.dynamics.pipeline import fit
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.estimation.search import SearchConfig
@@ -36,7 +36,7 @@ def measurement_error(model, path, known=None) -> float:
 def test_adding_the_true_effect_closes_at_least_half_of_the_gap_to_the_oracle(tmp_path, monkeypatch):
     rope = get_material("rope")
     small = rope.profiles["small"]
-    config, overrides = PROFILES["small"]
+    config, overrides = profile_budget(rope, "small")
     config = dataclasses.replace(config, seed=SEED, threads=2)
     measured, _ = write_measurements(rope, {"table_tilt": TILT}, 4, 3, 21, tmp_path / "tilted.h5", workers=2,
                                      progress=False)

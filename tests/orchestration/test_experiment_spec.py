@@ -96,15 +96,16 @@ def test_defaults_fill_a_minimal_spec():
 
 
 def test_training_settings_take_the_profile_budget_with_the_spec_values_in_place():
-    from adaptigraph.dynamics.config import PROFILES
     from adaptigraph.experiment import training_settings_of
+    from registry import get_material
 
-    config, overrides = training_settings_of(parse_spec(dict(BASE)), seed=7)
-    profile, sizes = PROFILES["tiny"]
-    assert config["epochs"] == profile.epochs and config["seed"] == 7 and overrides == dict(sizes)
+    config, overrides = training_settings_of(parse_spec(dict(BASE)), "rope", seed=7)
+    profile = get_material("rope").profiles["tiny"]
+    sizes = profile.model
+    assert config["epochs"] == profile.training["epochs"] == 1 and config["seed"] == 7 and overrides == dict(sizes)
     spec = parse_spec({**BASE, "training": {"epochs": 3, "batch_size": 5, "learning_rate": 0.01,
                                             "model": {"hidden": 24}}})
-    config, overrides = training_settings_of(spec, seed=0)
+    config, overrides = training_settings_of(spec, "rope", seed=0)
     assert (config["epochs"], config["batch_size"], config["learning_rate"]) == (3, 5, 0.01)
     assert overrides == {**dict(sizes), "hidden": 24}
 
