@@ -89,3 +89,97 @@ materials:
       # an epoch: 3.14 at 8, 2.06 at 20); paper: ~2 h per model, two side by side
       quick: {description: "demo: minutes", episodes: 200, pushes: 5, training: {epochs: 20, threads: 1}}
       paper: {description: "the paper's scale", episodes: 1000, pushes: 5, training: {epochs: 30, threads: 1}}
+
+  box:
+    description: >-
+      Rigid box on a table pushed by a vertical stick (pymunk, top-down). The table's support
+      friction is spread over the base by pressure weights whose first moment is the centre of
+      pressure.
+    simulator: pymunk_box
+    tool: {kind: stick, radius: 0.01, particles: 1}
+    particles:
+      simulated: 77      # an 11 x 7 grid over the top face, the 4 top corners first (the spec's box rules)
+      recorded: 77       # every one: the corners must stay first, in order
+    properties:
+      cop_x:
+        unit: "1"
+        description: centre of pressure along corner 0 -> 1 (the long side), divided by that side
+        bounds: [-0.42, 0.42]     # inside the support grid's outermost points (+-0.43)
+        range: [-0.4, 0.4]
+        sampling: uniform
+      cop_y:
+        unit: "1"
+        description: centre of pressure along corner 1 -> 2 (the short side), divided by that side
+        bounds: [-0.42, 0.42]
+        range: [-0.4, 0.4]
+        sampling: uniform
+    effects:
+      table_friction:
+        unit: "1"
+        description: Coulomb friction coefficient between box and table
+        default: 0.3
+        range: [0.1, 0.8]
+        bounds: [0.0, 2.0]
+        separated_by: >-
+          fast pushes: after the stick stops the box slides v^2/(2 mu g); under slow pushes a uniform
+          table friction scales every support force alike and changes no motion
+        separated_by_speeds: 3.0
+      stick_friction:
+        unit: "1"
+        description: Coulomb friction coefficient between the stick and the box's sides
+        default: 0.2
+        range: [0.0, 0.8]
+        bounds: [0.0, 2.0]
+        separated_by: "pushes that meet a side obliquely: a sticky stick carries the box along, a smooth one slides"
+      mass:
+        unit: kg
+        description: mass of the box
+        default: 0.5
+        range: [0.2, 1.0]
+        bounds: [0.01, 10.0]
+        separated_by: >-
+          no push: the stick moves as commanded and every other force on the box (friction, the tilt's
+          weight, inertia) scales with its mass, so the motion does not depend on it; weigh the box
+      damping:
+        unit: 1/s
+        description: linear and angular velocity damping
+        default: 0.0
+        range: [0.0, 10.0]
+        bounds: [0.0, 100.0]
+        separated_by: "pushes at two speeds: drag grows with speed, Coulomb friction does not"
+        separated_by_speeds: 3.0
+      table_tilt:
+        unit: rad
+        description: table tilt about the y axis; positive tilts gravity towards +x
+        default: 0.0
+        range: [-0.25, 0.25]    # a box on mu 0.3 starts to slide at 0.29 rad
+        bounds: [-0.6, 0.6]
+        separated_by: "pushes in opposite directions along x: the downhill drift keeps its sign"
+    geometry:
+      length: {unit: m, description: "one side of the top face; the longer of length and width is the long side", bounds: [0.05, 0.5], range: [0.15, 0.30]}
+      width: {unit: m, description: the other side of the top face, bounds: [0.02, 0.5], range: [0.05, 0.20]}
+      height: {unit: m, description: height of the top face above the table, bounds: [0.01, 0.3], range: [0.03, 0.08]}
+    interaction:
+      sampler: push_through
+      push_length: [0.08, 0.15]
+      start_clearance: 0.037   # from particle centres <= 3.3 cm apart: the stick's surface starts >= 2 cm from the box
+      tool_speed: 0.1
+      settle_time: 0.5
+      frame_rate: 30
+      workspace: [-0.35, 0.35, -0.225, 0.225]
+    steps:
+      tool_travel: 0.015
+    graph:
+      object_radius: 0.05
+      object_neighbours: 6
+      tool_radius: 0.04
+      tool_neighbours: 10
+    estimation:
+      cost: corner_mse         # correspondence: the corners are the same points in every frame
+    profiles:
+      tiny: {description: "tests: seconds", episodes: 4, pushes: 2,
+             training: {epochs: 1, batch_size: 8}, model: {hidden: 16, propagation_steps: 1, mlp_layers: 1}}
+      small: {description: "discovery tests: a model that learns something in a minute", episodes: 16, pushes: 3,
+              training: {epochs: 6}, model: {hidden: 24, propagation_steps: 2, mlp_layers: 1}}
+      quick: {description: "demo: minutes", episodes: 200, pushes: 5, training: {epochs: 20, threads: 1}}
+      paper: {description: "the paper's scale", episodes: 1000, pushes: 5, training: {epochs: 30, threads: 1}}

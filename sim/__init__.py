@@ -15,7 +15,7 @@ from registry import Material, RegistryError
 
 SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene",
           "pymunk_rope_sticky": "sim.pymunk_rope:StickyStickRopeScene",
-          "pymunk_rope_stiffening": "sim.pymunk_rope:StiffeningRopeScene"}
+          "pymunk_rope_stiffening": "sim.pymunk_rope:StiffeningRopeScene", "pymunk_box": "sim.box:BoxScene"}
 PUSH_SAMPLERS = {"push_through": "sim.pushes:sample_push_through"}
 TABLES = ("SCENES", "PUSH_SAMPLERS")  # the registration tables: one entry per simulator or sampler
 PACKAGE = Path(__file__).parent

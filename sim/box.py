@@ -1,0 +1,161 @@
+"""The rigid box: a top-down pymunk box on the table, pushed by a stick; its property is its centre of
+pressure (CoP), where the table's support acts.
+
+Support friction acts at a grid of `SUPPORT` x `SUPPORT` points of the base with pressure weights w_k,
+proportional to exp(beta . p_k) over the points p_k (normalized box coordinates), beta solved so that
+sum_k w_k p_k is the CoP (any CoP inside the grid). Each point is a light foot pinned to the box and
+held by the table through a velocity-only pivot at the foot's centre, capped at mu * m * g * w_k:
+there the clamped impulse opposes the foot's velocity, as Coulomb friction does. (Held at offset
+anchors on the box itself, the clamp is skewed by the box's rotation, a spurious torque: a box pushed
+through its CoP turned 20 degrees. One pivot and one gear joint, pymunk's tank example, put all
+friction at the centre: a box pushed 2 cm off its CoP then turned 0.04-0.1 degrees where it should
+turn 14-29; ../shared/notes/simulation.md.) At rest on a flat table the support balances the weight,
+so the CoP lies under the centre of mass (a box loaded off-centre): the mass sits there. Pushed
+quasi-statically through its CoP a box slides straight; off it, it turns.
+
+Particles (the registry's simulated = recorded): a `ALONG` x `ACROSS` grid over the top face in box
+coordinates, the four top corners first, counter-clockwise, corner 0 -> 1 along the long side (the
+spec's box rules), then the rest of the grid row by row. Internally in millimetres, as
+`sim/pymunk_rope.py`; the scene's positions are in metres.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from registry import Material
+from sim.pymunk_stick import MM, KinematicStick
+
+GRAVITY = 9.81 * MM  # mm/s^2
+DT = 1.0 / 600.0  # s
+ITERATIONS = 10  # a push through the CoP turns the box 0.10 deg (0.05 at 20), an incline within 1.5%; 27% faster than 20
+SUPPORT = 7  # support points per side: the CoP may lie inside +-(1/2 - 1/(2 SUPPORT)) = +-0.43
+ALONG, ACROSS = 11, 7  # particles along the long and the short side: at most 3 cm apart on a 30 x 20 cm box
+SLOP = 0.05  # mm
+FOOT = 0.01  # the support points' feet together weigh this share of the box
+FOOT_RADIUS = 1.0  # mm, of a foot's moment (a disc): negligible
+CORNERS = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])  # normalized, counter-clockwise
+
+
+def grid_points() -> np.ndarray:
+    """[ALONG * ACROSS, 2] normalized box coordinates of the particles: the corners first, then the rest."""
+    xs, ys = np.linspace(-0.5, 0.5, ALONG), np.linspace(-0.5, 0.5, ACROSS)
+    grid = np.array([(x, y) for y in ys for x in xs])
+    corner = np.array([np.argmin(np.linalg.norm(grid - c, axis=1)) for c in CORNERS])
+    return np.concatenate([grid[corner], np.delete(grid, corner, axis=0)])
+
+
+def support_points() -> np.ndarray:
+    """[SUPPORT, 1-D] cell centres of the support grid along one side, normalized."""
+    return (np.arange(SUPPORT) + 0.5) / SUPPORT - 0.5
+
+
+def pressure_weights(cop: tuple[float, float]) -> np.ndarray:
+    """[SUPPORT * SUPPORT] weights summing to 1 whose first moment over the support grid is `cop`
+    (normalized box coordinates; row-major over y then x, as `support_grid`)."""
+    p = support_points()
+    limit = p[-1]
+    per_axis = []
+    for target in cop:
+        if not abs(target) < limit:
+            raise ValueError(f"centre of pressure {target:g}: outside the support grid's +-{limit:.3f}")
+        lo, hi = -200.0, 200.0  # the mean of p under exp(beta p) rises monotonically with beta
+        for _ in range(200):
+            beta = 0.5 * (lo + hi)
+            w = np.exp(beta * p - np.max(beta * p))
+            if (w @ p) / w.sum() < target:
+                lo = beta
+            else:
+                hi = beta
+        per_axis.append(w / w.sum())
+    wx, wy = per_axis
+    return np.outer(wy, wx).ravel()
+
+
+def support_grid() -> np.ndarray:
+    """[SUPPORT * SUPPORT, 2] the support points, normalized, row-major over y then x."""
+    p = support_points()
+    return np.array([(x, y) for y in p for x in p])
+
+
+class BoxScene(KinematicStick):
+    """A box on the table and the stick that pushes it (a `sim.scene.Scene`, with `place`)."""
+
+    parameters = frozenset({"cop_x", "cop_y", "table_friction", "stick_friction", "mass", "damping",
+                            "table_tilt"})
+
+    def __init__(self, material: Material):
+        self.material = material
+        self.space = None
+        self.size = (0.0, 0.0, 0.0)  # long side, short side, height, m
+        self.dt = DT
+
+    # ---- set-up -------------------------------------------------------------------------
+    def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:
+        """A box of the sampled sides (the longer of `length` and `width` is its long side) and `height`,
+        at a random yaw and centre in the middle of the workspace, at rest."""
+        long, short = max(geometry["length"], geometry["width"]), min(geometry["length"], geometry["width"])
+        x0, x1, y0, y1 = self.material.interaction.workspace
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) + rng.uniform(-1, 1, 2) * 0.25 * np.array([x1 - x0, y1 - y0])
+        self.build(centre, rng.uniform(-math.pi, math.pi), (long, short, geometry["height"]), params)
+
+    def place(self, points: np.ndarray, params: dict[str, float]) -> None:
+        """The box at rest through an observed frame: its first four points are the top corners (the
+        spec's order), which give its pose and sides; the height is theirs."""
+        corners = np.asarray(points, np.float64)[:4]
+        centre = corners[:, :2].mean(axis=0)
+        along = (corners[1, :2] - corners[0, :2] + corners[2, :2] - corners[3, :2]) / 2
+        across = (corners[3, :2] - corners[0, :2] + corners[2, :2] - corners[1, :2]) / 2
+        self.build(centre, math.atan2(along[1], along[0]),
+                   (float(np.linalg.norm(along)), float(np.linalg.norm(across)), float(corners[:, 2].mean())), params)
+
+    def build(self, centre: np.ndarray, yaw: float, size: tuple[float, float, float], params: dict[str, float]) -> None:
+        """A new space with the box at `centre` (m), turned by `yaw` (rad), of `size` (m), at rest."""
+        import pymunk
+
+        long, short, height = size
+        space = pymunk.Space()
+        space.iterations = ITERATIONS
+        space.collision_slop = SLOP
+        tilt = params["table_tilt"]
+        space.gravity = (GRAVITY * math.sin(tilt), 0.0)
+        space.damping = math.exp(-params["damping"])  # the share of velocity kept after one second
+        mass = params["mass"]
+        length, width = long * MM, short * MM
+        body = pymunk.Body(mass * (1 - FOOT), pymunk.moment_for_box(mass * (1 - FOOT), (length, width)))  # + the feet
+        body.center_of_gravity = (params["cop_x"] * length, params["cop_y"] * width)
+        body.position, body.angle = tuple(np.asarray(centre, np.float64) * MM), float(yaw)
+        shape = pymunk.Poly.create_box(body, (length, width))
+        shape.friction = params["stick_friction"]  # times the stick's 1: the pair's coefficient
+        space.add(body, shape)
+        normal = mass * GRAVITY * math.cos(tilt)
+        weights = pressure_weights((params["cop_x"], params["cop_y"]))
+        foot_mass = FOOT * mass / len(weights)
+        for w, (px, py) in zip(weights, support_grid()):
+            # a light foot pinned to the box, held by the table at its own centre (see above)
+            anchor = (px * length, py * width)
+            foot = pymunk.Body(foot_mass, foot_mass * FOOT_RADIUS ** 2 / 2)
+            foot.position = body.local_to_world(anchor)
+            pin = pymunk.PivotJoint(body, foot, anchor, (0, 0))
+            pin.collide_bodies = False
+            hold = pymunk.PivotJoint(space.static_body, foot, tuple(foot.position), (0, 0))
+            hold.max_bias, hold.max_force = 0.0, params["table_friction"] * normal * w  # friction, not a hold
+            space.add(foot, pin, hold)
+        tool = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        tool.position = (-1e6, -1e6)  # away until a push
+        stick = pymunk.Circle(tool, self.material.tool.radius * MM)
+        stick.friction = 1.0
+        space.add(tool, stick)
+        self.space, self.body, self.tool, self.size = space, body, tool, (long, short, height)
+        self.tool_height = height  # the stick's particle at the top face
+        self.push = None
+
+    # ---- the episode's view -------------------------------------------------------------
+    def positions(self) -> np.ndarray:
+        """[ALONG * ACROSS, 3] m: the top face's grid, the four corners first."""
+        long, short, height = self.size
+        local = grid_points() * np.array([long, short]) * MM
+        xy = np.array([tuple(self.body.local_to_world(tuple(p))) for p in local]) / MM
+        return np.concatenate([xy, np.full((len(xy), 1), height)], axis=1)

@@ -1,0 +1,152 @@
+"""The rigid box (pymunk) against quasi-static pushing mechanics and the spec's box rules."""
+
+import math
+
+import numpy as np
+import pytest
+
+from registry import Profile, get_material
+from sim.box import BoxScene, grid_points, pressure_weights, support_grid
+
+BOX = get_material("box")
+LONG, SHORT, HEIGHT = 0.2, 0.1, 0.05
+
+
+def params(**overrides):
+    return BOX.physical_parameters({"cop_x": 0.0, "cop_y": 0.0}, None) | overrides
+
+
+def scene_at(**overrides) -> BoxScene:
+    scene = BoxScene(BOX)
+    scene.build(np.zeros(2), 0.0, (LONG, SHORT, HEIGHT), params(**overrides))
+    return scene
+
+
+def pushed(scene, start, end, speed=0.05):
+    scene.start_push(np.asarray(start), np.asarray(end), speed)
+    gaps = []
+    duration = np.linalg.norm(np.subtract(end, start)) / speed
+    for _ in range(int(duration / 0.02)):
+        scene.advance(0.02)
+        gaps.append(_gap(scene, scene.tool_position(scene.time)))
+    scene.end_push()
+    return min(gaps)
+
+
+def _cross(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _gap(scene, xy):
+    """Distance from the stick's surface to the box's sides (negative: inside), m."""
+    local = np.asarray(scene.body.world_to_local(tuple(np.asarray(xy) * 1000.0))) / 1000.0
+    half = np.array([LONG, SHORT]) / 2
+    outside = np.maximum(np.abs(local) - half, 0.0)
+    inside = min(half - np.abs(local)) if np.all(np.abs(local) <= half) else 0.0
+    return (np.linalg.norm(outside) if outside.any() else -inside) - BOX.tool.radius
+
+
+def test_the_pressure_weights_put_the_support_at_the_centre_of_pressure():
+    for cop in [(0.0, 0.0), (0.3, -0.2), (-0.4, 0.4)]:
+        w = pressure_weights(cop)
+        assert w.sum() == pytest.approx(1.0) and (w > 0).all()
+        assert w @ support_grid() == pytest.approx(np.array(cop), abs=1e-9)
+    with pytest.raises(ValueError, match="outside the support grid"):
+        pressure_weights((0.45, 0.0))
+
+
+def test_the_particles_start_with_the_four_top_corners_counter_clockwise():
+    scene = BoxScene(BOX)
+    scene.build(np.array([0.05, -0.02]), 0.7, (LONG, SHORT, HEIGHT), params())
+    p = scene.positions()
+    assert p.shape == (BOX.particles.simulated, 3) and np.allclose(p[:, 2], HEIGHT)
+    c = p[:4, :2]
+    assert np.linalg.norm(c[1] - c[0]) == pytest.approx(LONG) and np.linalg.norm(c[2] - c[1]) == pytest.approx(SHORT)
+    edges = np.roll(c, -1, axis=0) - c
+    assert all(_cross(edges[k], edges[(k + 1) % 4]) > 0 for k in range(4))  # counter-clockwise
+    assert np.abs(grid_points()[4:]).max() <= 0.5 and len(np.unique(grid_points(), axis=0)) == len(grid_points())
+
+
+@pytest.mark.parametrize("cop_x", [-0.25, 0.25])
+def test_a_push_through_the_centre_of_pressure_slides_the_box_without_turning_it(cop_x):
+    scene = scene_at(cop_x=cop_x)
+    x = cop_x * LONG
+    before = scene.positions()[:4].mean(axis=0)
+    gap = pushed(scene, (x, -SHORT / 2 - 0.03), (x, SHORT / 2))
+    assert abs(math.degrees(scene.body.angle)) < 0.5
+    assert scene.positions()[:4].mean(axis=0)[1] - before[1] > 0.03 and gap > -0.001
+
+
+@pytest.mark.parametrize("cop_x, contact_x", [(0.25, -0.02), (-0.25, 0.02), (0.0, 0.06), (0.0, -0.06)])
+def test_off_the_centre_of_pressure_the_box_turns_with_the_sign_of_the_lever_cross_the_push(cop_x, contact_x):
+    scene = scene_at(cop_x=cop_x)
+    direction = np.array([0.0, 1.0])
+    lever = np.array([contact_x - cop_x * LONG, 0.0])
+    gap = pushed(scene, (contact_x, -SHORT / 2 - 0.03), (contact_x, SHORT / 2))
+    turned = math.degrees(scene.body.angle)
+    assert np.sign(turned) == np.sign(_cross(lever, direction)) and abs(turned) > 2.0, turned
+    assert gap > -0.001  # nothing inside the pusher (1 mm of contact slop)
+
+
+def test_moving_the_centre_of_pressure_changes_the_turn_a_push_makes():
+    turns = []
+    for cop_x in (-0.3, 0.0, 0.3):
+        scene = scene_at(cop_x=cop_x)
+        pushed(scene, (0.0, -SHORT / 2 - 0.03), (0.0, SHORT / 2 + 0.02))
+        turns.append(math.degrees(scene.body.angle))
+    assert turns[0] > 2.0 and abs(turns[1]) < 0.5 and turns[2] < -2.0, turns
+
+
+@pytest.mark.parametrize("tilt, mu", [(0.3, 0.15), (0.25, 0.1)])
+def test_a_box_on_an_incline_slides_at_the_coulomb_rate(tilt, mu):
+    scene = scene_at(table_tilt=tilt, table_friction=mu, damping=0.0)
+    t = 0.4
+    scene.advance(t)
+    a = 9.81 * (math.sin(tilt) - mu * math.cos(tilt))
+    assert scene.positions()[:4, 0].mean() == pytest.approx(0.5 * a * t ** 2, rel=0.07)
+    assert abs(math.degrees(scene.body.angle)) < 0.1
+
+
+def test_nothing_slides_while_friction_holds():
+    scene = scene_at(table_tilt=0.2, table_friction=0.3)  # tan 0.2 = 0.20 < 0.3
+    before = scene.positions()
+    scene.advance(0.5)
+    assert np.abs(scene.positions() - before).max() < 1e-4
+
+
+def test_place_rebuilds_the_box_from_its_recorded_corners():
+    scene = BoxScene(BOX)
+    scene.build(np.array([0.05, -0.02]), 2.5, (0.25, 0.12, 0.04), params())
+    frame = scene.positions()
+    other = BoxScene(BOX)
+    other.place(frame, params())
+    assert np.allclose(other.positions(), frame, atol=1e-9)
+
+
+def test_random_pushes_start_two_centimetres_clear_of_the_box_and_reach_into_it():
+    from sim import push_sampler
+
+    sample = push_sampler(BOX.interaction.sampler)
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        scene = BoxScene(BOX)
+        geometry = {k: q.sample(rng) for k, q in BOX.geometry.items()}
+        scene.reset(geometry, params(), rng)
+        global LONG, SHORT
+        LONG, SHORT = scene.size[:2]
+        for _ in range(5):
+            action = sample(scene.positions(), BOX, rng)
+            assert _gap(scene, action[:2]) >= 0.02 - 1e-9
+            path = action[:2] + np.linspace(0.0, 1.0, 200)[:, None] * (action[2:] - action[:2])
+            assert min(_gap(scene, p) for p in path) < -BOX.tool.radius + 1e-3  # aimed at a box point: its axis reaches it
+    LONG, SHORT = 0.2, 0.1
+
+
+def test_same_seed_same_bytes_with_one_or_two_workers():
+    from sim.dataset import simulate_episodes
+
+    one, two = (list(simulate_episodes(BOX, Profile(episodes=2, pushes=2), 5, w)) for w in (1, 2))
+    for a, b in zip(one, two):
+        assert a.properties == b.properties
+        for p, q in zip(a.pushes, b.pushes):
+            assert p.object.tobytes() == q.object.tobytes() and p.correspondence
