@@ -36,7 +36,10 @@ def cmd_validate(args: argparse.Namespace) -> dict:
     from adaptigraph.episodes import validate_file
     from registry import load_registry
 
+    from sim import check_file
+
     summary = validate_file(args.file)
+    check_file(args.file)  # what the material's simulator records: e.g. a box's corners
     summary["registered_material"] = summary["material"] in load_registry().materials
     if not args.json:
         print(f"{args.file}: valid ({summary['material']}, {summary['episodes']} episodes, "
@@ -119,8 +122,11 @@ def _check_model_and_file(model_ref: str, measurements: str):
     """Fail fast, before Prefect starts: the model resolves, the file follows the spec, materials match."""
     from adaptigraph.episodes import validate_file
 
+    from sim import check_file
+
     model = _check_model(model_ref)
     material = validate_file(measurements)["material"]
+    check_file(measurements)
     model.config.material(material)
     return model, material
 
@@ -236,9 +242,12 @@ def _check_measured(args: argparse.Namespace):
     if getattr(args, "control", None):
         from adaptigraph.episodes import validate_file
 
+        from sim import check_file
+
         other = validate_file(args.control)["material"]
         if other != material:
             raise UsageError(f"--control {args.control}: a recording of {other!r}, the measurements are of {material!r}")
+        check_file(args.control)
     return model, material
 
 

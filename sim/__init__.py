@@ -11,6 +11,8 @@ import functools
 import importlib
 from pathlib import Path
 
+import numpy as np
+
 from registry import Material, RegistryError
 
 SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene",
@@ -52,6 +54,25 @@ def outline(material: Material, points, ordered: bool = False):
     scene = _resolve(SCENES, "simulator", material.simulator)
     shape = getattr(scene, "outline", None)
     return shape(points, ordered) if shape is not None else points
+
+
+def check_file(path) -> None:
+    """Raise EpisodeFormatError naming the file, episode, push and rule when a push's frames cannot be its
+    material's object as the material's simulator records it (the scene's optional `check`, e.g. a box's
+    four corners first); a file of a material the registry does not declare is checked by the format only."""
+    from adaptigraph.episodes import EpisodeFormatError, EpisodeReader
+    from registry import load_registry
+
+    with EpisodeReader(path) as reader:
+        material = load_registry().materials.get(reader.material)
+        check = None if material is None else getattr(_resolve(SCENES, "simulator", material.simulator), "check", None)
+        if check is None:
+            return
+        for episode in reader:
+            for k, push in enumerate(episode.pushes):
+                reason = check(np.asarray(push.object, np.float64))
+                if reason:
+                    raise EpisodeFormatError(path, f"{material.name}: {reason}", episode.name, str(k))
 
 
 def push_sampler(name: str):

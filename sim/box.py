@@ -36,6 +36,7 @@ ALONG, ACROSS = 11, 7  # particles along the long and the short side: at most 3 
 SLOP = 0.05  # mm
 FOOT = 0.01  # the support points' feet together weigh this share of the box
 FOOT_RADIUS = 1.0  # mm, of a foot's moment (a disc): negligible
+RECTANGLE = 0.005  # m: how far recorded corners may be from a rectangle (sensor noise and calibration)
 CORNERS = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])  # normalized, counter-clockwise
 
 
@@ -151,6 +152,31 @@ class BoxScene(KinematicStick):
         self.space, self.body, self.tool, self.size = space, body, tool, (long, short, height)
         self.tool_height = height  # the stick's particle at the top face
         self.push = None
+
+    @staticmethod
+    def check(frames: np.ndarray) -> str | None:
+        """A box's frames start with its four top corners, counter-clockwise: a rectangle within
+        `RECTANGLE` (opposite sides equal, diagonals equal) in every frame."""
+        frames = np.asarray(frames, np.float64)
+        if frames.shape[1] < 4:
+            return f"{frames.shape[1]} particles: a box's frames start with its 4 top corners"
+        c = frames[:, :4, :2]
+        sides = np.roll(c, -1, axis=1) - c  # 0->1, 1->2, 2->3, 3->0
+        errors = np.stack([np.linalg.norm(sides[:, 0] + sides[:, 2], axis=1),
+                           np.linalg.norm(sides[:, 1] + sides[:, 3], axis=1),
+                           np.abs(np.linalg.norm(c[:, 2] - c[:, 0], axis=1) - np.linalg.norm(c[:, 3] - c[:, 1], axis=1))])
+        worst = np.unravel_index(np.argmax(errors), errors.shape)
+        if errors[worst] > RECTANGLE:
+            what = ("opposite sides 0->1 and 2->3 differ", "opposite sides 1->2 and 3->0 differ", "the diagonals differ")
+            return (f"frame {worst[1]}: the first 4 particles are not a box's corners ({what[worst[0]]} by "
+                    f"{errors[worst] * 1e3:.1f} mm, more than {RECTANGLE * 1e3:g} mm)")
+        turn = sides[:, 0, 0] * sides[:, 1, 1] - sides[:, 0, 1] * sides[:, 1, 0]
+        if (turn <= 0).any():
+            return f"frame {int(np.argmax(turn <= 0))}: the corners run clockwise (the spec: counter-clockwise from above)"
+        short = np.linalg.norm(sides[:, 0], axis=1) + RECTANGLE < np.linalg.norm(sides[:, 1], axis=1)
+        if short.any():
+            return f"frame {int(np.argmax(short))}: corner 0 -> 1 runs along a short side (the spec: a long side)"
+        return None
 
     # ---- the episode's view -------------------------------------------------------------
     def positions(self) -> np.ndarray:

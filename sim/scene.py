@@ -65,5 +65,15 @@ class Outlined(Protocol):
         """[K, 3] m the shape through `points` ([N, 3] m; `ordered`: in the simulator's particle order)."""
 
 
+@runtime_checkable
+class Checked(Protocol):
+    """Optional: what a recorded frame must be for this simulator's object (`sim.check_file`, run before
+    estimation, comparison and diagnosis read a file)."""
+
+    @staticmethod
+    def check(frames: np.ndarray) -> str | None:
+        """Why `frames` ([T, N, 3] m, one push) cannot be this object, in one line; None when they can."""
+
+
 REQUIRED = ("reset", "positions", "start_push", "advance", "end_push", "tool_particles")
-OPTIONAL = {"place": Replayable, "outline": Outlined}
+OPTIONAL = {"place": Replayable, "outline": Outlined, "check": Checked}

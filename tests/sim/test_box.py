@@ -150,3 +150,45 @@ def test_same_seed_same_bytes_with_one_or_two_workers():
         assert a.properties == b.properties
         for p, q in zip(a.pushes, b.pushes):
             assert p.object.tobytes() == q.object.tobytes() and p.correspondence
+
+
+def _box_file(path, frames: np.ndarray):
+    """An episode file of the box written by raw h5py, as another program would write it (the spec)."""
+    import h5py
+
+    with h5py.File(path, "w") as f:
+        f.attrs.update({"format": "adaptigraph-episodes", "version": 1, "material": "box", "source": "a rig"})
+        push = f.create_group("episodes/000000/pushes/00")
+        f["episodes/000000"].attrs.update({"tool": "stick", "tool_radius": 0.01})
+        t = len(frames)
+        push["object"] = frames.astype(np.float32)
+        push["tool"] = np.tile(np.array([[[0.3, 0.0, 0.05]]], np.float32), (t, 1, 1))
+        push["time"] = (np.arange(t) / 30.0).astype(np.float32)
+        push["action"] = np.array([0.3, 0.0, 0.2, 0.0], np.float32)
+        push.attrs["correspondence"] = True
+    return path
+
+
+def test_a_box_file_whose_first_particles_are_no_rectangle_is_refused_in_one_line(tmp_path, capsys):
+    from cli.main import main
+
+    scene = scene_at()
+    frame = scene.positions()
+    good = _box_file(tmp_path / "good.h5", np.stack([frame, frame]))
+    assert main(["validate", str(good)]) == 0
+    skewed = frame.copy()
+    skewed[2, 0] += 0.008  # corner 2 moved 8 mm along x
+    few = frame[:3]
+    clockwise = frame[[0, 3, 2, 1]]
+    short = frame[[1, 2, 3, 0]]
+    for name, frames, rule in (("skewed.h5", np.stack([frame, skewed]), r"frame 1: the first 4 particles are not a box's corners"),
+                               ("few.h5", np.stack([few, few]), r"3 particles: a box's frames start with its 4 top corners"),
+                               ("clockwise.h5", np.stack([clockwise] * 2), r"frame 0: the corners run clockwise"),
+                               ("short.h5", np.stack([short] * 2), r"frame 0: corner 0 -> 1 runs along a short side")):
+        capsys.readouterr()
+        assert main(["validate", str(_box_file(tmp_path / name, frames))]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and name in err[0] and "episode '000000'" in err[0] and "box:" in err[0], err
+        import re
+
+        assert re.search(rule, err[0]), err[0]
