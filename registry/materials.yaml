@@ -96,6 +96,7 @@ materials:
       friction is spread over the base by pressure weights whose first moment is the centre of
       pressure.
     simulator: pymunk_box
+    rigid: true          # the model predicts its rigid motion only
     tool: {kind: stick, radius: 0.01, particles: 1}
     particles:
       simulated: 77      # an 11 x 7 grid over the top face, the 4 top corners first (the spec's box rules)

@@ -186,7 +186,7 @@ class Profile(_Frozen):
         return self.model_dump(mode="json", exclude={"training", "model"})
 
 
-MODEL_SECTIONS = {"steps", "graph", "estimation"}  # read by the model only; editing them never regenerates data
+MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid"}  # read by the model only; editing them never regenerates data
 
 
 class Material(_Frozen):
@@ -202,6 +202,8 @@ class Material(_Frozen):
     steps: Steps
     graph: Graph
     estimation: Estimation = Field(default_factory=Estimation)
+    rigid: bool = Field(False, description="the object moves as one rigid body (a box): the model predicts only "
+                        "its rigid motion, a translation in the table plane and a turn")
     profiles: dict[Name, Profile]
 
     @model_validator(mode="after")

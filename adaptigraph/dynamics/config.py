@@ -35,6 +35,7 @@ class MaterialInfo:
     tool_neighbours: int
     tool_travel: float
     phi_mean: tuple[float, ...] = ()  # normalized mean φ of the training objects: the "w/o adaptation" input
+    rigid: bool = False  # the object moves as one rigid body: its steps are rigid motions only
 
     def mean_phi(self) -> tuple[float, ...]:
         return self.phi_mean or (0.5,) * len(self.properties)
@@ -45,7 +46,7 @@ class MaterialInfo:
         return cls(name=m.name, properties=tuple(m.properties), scales=scales,
                    object_radius=m.graph.object_radius, object_neighbours=m.graph.object_neighbours,
                    tool_radius=m.graph.tool_radius, tool_neighbours=m.graph.tool_neighbours,
-                   tool_travel=m.steps.tool_travel)
+                   tool_travel=m.steps.tool_travel, rigid=m.rigid)
 
 
 @dataclass(frozen=True)

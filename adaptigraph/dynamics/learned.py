@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from adaptigraph.dynamics.config import ModelConfig
+from adaptigraph.dynamics.config import ModelConfig, ModelInputError
 from adaptigraph.dynamics.graph import Edges, GraphParams, build_edges, offsets, tile
 from adaptigraph.dynamics.network import GraphNetwork
 from registry.schema import from_unit, to_unit
@@ -98,6 +98,10 @@ class LearnedSimulator(nn.Module):
         super().__init__()
         self.config = config
         self.slots = {slot: i for i, slot in enumerate(config.property_slots)}
+        self.rigid = {m.name: m.rigid for m in config.materials}
+        if any(self.rigid.values()) and not config.rigid_motion:
+            rigid = ", ".join(n for n, r in self.rigid.items() if r)
+            raise ModelInputError(f"material(s) {rigid} move rigidly: the model needs rigid_motion (its rigid head)")
         self.network = GraphNetwork(self.node_features, self.edge_features, config.hidden,
                                     config.propagation_steps, config.mlp_layers, config.layer_norm,
                                     config.global_context, 3 * config.rigid_motion)
@@ -223,15 +227,21 @@ class LearnedSimulator(nn.Module):
         out = self.network(nodes, edges, receivers, senders, graph_of if need_graphs else None, edge_latents=latents)
         if self.config.rigid_motion:
             out, motion = out
-            out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion, graph_of[: state.objects.shape[1]])
+            objects = graph_of[: state.objects.shape[1]]
+            rigid = torch.tensor([self.rigid[m] for m in state.materials], device=out.device)[objects]
+            out = (out[: state.objects.shape[1]] * ~rigid[:, None]  # a rigid object does not deform
+                   + self.rigid_displacement(state, motion, objects, rigid))
         else:
             out = out[: state.objects.shape[1]]
         return state.objects[-1] + out * self.config.normalization.velocity
 
-    def rigid_displacement(self, state: State, motion: torch.Tensor, graph_of: torch.Tensor) -> torch.Tensor:
+    def rigid_displacement(self, state: State, motion: torch.Tensor, graph_of: torch.Tensor,
+                           exact: torch.Tensor | None = None) -> torch.Tensor:
         """[No, 3] per object particle, in displacement units: each graph's translation (x, y) plus its turn
         about its object's centroid. motion: [G, 3] = (dx, dy) in displacement units and the turn, whose
-        unit moves a particle one edge-length scale away from the centroid by one displacement unit."""
+        unit moves a particle one edge-length scale away from the centroid by one displacement unit.
+        `exact` [No] bool: particles of rigid objects, turned by the rotation itself rather than its first
+        order (which would stretch a rigid object a little at every step)."""
         norm = self.config.normalization
         objects = state.objects[-1]  # float64: arms from the centroid, exact under any shift
         counts = torch.tensor(state.object_counts, dtype=objects.dtype, device=objects.device).clamp_min(1.0)
@@ -239,7 +249,15 @@ class LearnedSimulator(nn.Module):
                     .index_add_(0, graph_of, objects) / counts[:, None])
         r = (objects - centroid[graph_of]) / norm.position
         m = motion.to(objects.dtype)[graph_of]
-        return torch.stack([m[:, 0] - m[:, 2] * r[:, 1], m[:, 1] + m[:, 2] * r[:, 0], torch.zeros_like(m[:, 0])], dim=1)
+        linear = torch.stack([m[:, 0] - m[:, 2] * r[:, 1], m[:, 1] + m[:, 2] * r[:, 0], torch.zeros_like(m[:, 0])], dim=1)
+        if exact is None or not bool(exact.any()):
+            return linear
+        scale = norm.position / norm.velocity  # displacement units per edge-length unit
+        angle = m[:, 2] / scale  # rad: the turn's unit moves an arm of one position unit by one displacement unit
+        cos, sin = torch.cos(angle), torch.sin(angle)
+        turned = torch.stack([m[:, 0] + scale * ((cos - 1) * r[:, 0] - sin * r[:, 1]),
+                              m[:, 1] + scale * (sin * r[:, 0] + (cos - 1) * r[:, 1]), torch.zeros_like(m[:, 0])], dim=1)
+        return torch.where(exact[:, None], turned, linear)
 
     def rollout(self, state: State, tools_future: torch.Tensor, first: SharedEdges | None = None) -> torch.Tensor:
         """Autoregressive prediction along a known tool path.
