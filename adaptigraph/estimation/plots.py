@@ -42,7 +42,9 @@ def plot_estimate(estimate: Estimate, names: list[str], path: str, truth: np.nda
         image = right.imshow(land.reshape(n, n).T * 1e3, origin="lower", cmap="viridis_r", aspect="auto",
                              extent=[grid[:, 0].min(), grid[:, 0].max(), grid[:, 1].min(), grid[:, 1].max()])
         fig.colorbar(image, ax=right, label="mean cost (mm)")
-        right.plot(*estimate.phi[:2], "k+", ms=10)
-        right.set_xlabel(names[0]), right.set_ylabel(names[1])
+        right.plot(*estimate.phi[:2], "k+", ms=10, label="estimate")
+        if truth is not None:
+            right.plot(*truth[:2], "x", color="tab:red", ms=8, label="true")
+        right.set_xlabel(f"normalized {names[0]}"), right.set_ylabel(f"normalized {names[1]}"), right.legend(fontsize=8)
     right.set_title("error landscape")
     fig.tight_layout(), fig.savefig(path, dpi=110), plt.close(fig)
