@@ -127,7 +127,9 @@ class BoxScene(KinematicStick):
         length, width = long * MM, short * MM
         body = pymunk.Body(mass * (1 - FOOT), pymunk.moment_for_box(mass * (1 - FOOT), (length, width)))  # + the feet
         body.center_of_gravity = (params["cop_x"] * length, params["cop_y"] * width)
-        body.position, body.angle = tuple(np.asarray(centre, np.float64) * MM), float(yaw)
+        body.angle = float(yaw)
+        body.position = tuple(np.asarray(centre, np.float64) * MM)
+        body.position -= body.local_to_world((0.0, 0.0)) - body.position  # the top face's centre at `centre`
         shape = pymunk.Poly.create_box(body, (length, width))
         shape.friction = params["stick_friction"]  # times the stick's 1: the pair's coefficient
         space.add(body, shape)

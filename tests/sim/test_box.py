@@ -114,13 +114,27 @@ def test_nothing_slides_while_friction_holds():
     assert np.abs(scene.positions() - before).max() < 1e-4
 
 
-def test_place_rebuilds_the_box_from_its_recorded_corners():
+@pytest.mark.parametrize("cop", [(0.0, 0.0), (0.3, -0.35)])
+def test_place_rebuilds_the_box_from_its_recorded_corners(cop):
     scene = BoxScene(BOX)
-    scene.build(np.array([0.05, -0.02]), 2.5, (0.25, 0.12, 0.04), params())
+    centre = np.array([0.05, -0.02])
+    scene.build(centre, 2.5, (0.25, 0.12, 0.04), params(cop_x=cop[0], cop_y=cop[1]))
     frame = scene.positions()
+    assert np.allclose(frame[:4, :2].mean(axis=0), centre, atol=1e-12)  # the top face's centre where asked
     other = BoxScene(BOX)
-    other.place(frame, params())
+    other.place(frame, params(cop_x=cop[0], cop_y=cop[1]))
     assert np.allclose(other.positions(), frame, atol=1e-9)
+
+
+def test_a_replay_with_the_true_parameters_reproduces_the_recording():
+    from sim.episode import simulate_episode
+    from sim.replay import replay
+
+    episode = simulate_episode(BOX, 2, 7, "000000")
+    truth = BOX.physical_parameters(episode.properties, episode.effects)
+    for push in episode.pushes:
+        moved = np.abs(push.object[-1] - push.object[0]).max()
+        assert moved > 0.01 and np.abs(replay(BOX, push, truth)[-1] - push.object[-1]).max() < 0.002
 
 
 def test_random_pushes_start_two_centimetres_clear_of_the_box_and_reach_into_it():
