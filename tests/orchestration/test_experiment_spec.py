@@ -26,7 +26,7 @@ def test_the_shipped_examples_validate():
 
 
 @pytest.mark.parametrize("change, where, words", [
-    ({"materials": ["rope", "ropes"]}, "materials", "unknown material 'ropes' (declared: rope)"),
+    ({"materials": ["rope", "ropes"]}, "materials", "unknown material 'ropes' (declared: box, rope)"),
     ({"profile": "huge"}, "profile", "has no profile 'huge'"),
     ({"training": {"epoch": 3}}, "training.epoch", "unknown key"),
     ({"planning": {}}, "planning", "unknown key"),

@@ -134,5 +134,5 @@ def test_an_unregistered_simulator_has_no_sources():
     from registry import RegistryError
     from sim import sources_for
 
-    with pytest.raises(RegistryError, match=r"unknown simulator 'mujoco_rope' \(registered: pymunk_rope"):
+    with pytest.raises(RegistryError, match=r"unknown simulator 'mujoco_rope' \(registered: pymunk_box, pymunk_rope"):
         sources_for("mujoco_rope", "push_through")
