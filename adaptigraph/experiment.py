@@ -78,6 +78,9 @@ class Training(_Strict):
     batch_size: int | None = Field(None, ge=1, le=4096)
     learning_rate: float | None = Field(None, gt=0.0, le=1.0)
     model: ModelSize = ModelSize()
+    joint: bool = Field(True, description="with several materials: ONE model over all of them (the paper's), "
+                        "evaluated per material against Separate GNN, Unified GNN and ours trained on each "
+                        "material alone; false: one model per material")
 
     @field_validator("variants")
     @classmethod
@@ -224,19 +227,27 @@ def resolve_paths(spec: ExperimentSpec, folder: Path) -> ExperimentSpec:
     return spec.model_copy(update={"discovery": spec.discovery.model_copy(update={"measurements": found})})
 
 
-def training_settings_of(spec: ExperimentSpec, material: str, seed: int) -> tuple[dict, dict]:
-    """The spec's training settings for `material` at `seed`: the budget and model size the registry
-    declares for its profile, with the values the spec's `training` section sets (epochs, batch size,
-    learning rate, model size) in their place."""
-    from adaptigraph.dynamics.config import training_settings
+def training_settings_of(spec: ExperimentSpec, materials: str | list[str], seed: int) -> tuple[dict, dict]:
+    """The spec's training settings for a model of `materials` (one or several) at `seed`: the budget and
+    model size the registry declares for its profile (`joint_training_settings`), with the values the spec's
+    `training` section sets (epochs, batch size, learning rate, model size) in their place."""
+    from adaptigraph.dynamics.config import joint_training_settings
     from registry import get_material
 
     t = spec.training
-    train_config, overrides = training_settings(get_material(material), spec.profile, t.epochs, seed)
+    names = [materials] if isinstance(materials, str) else list(materials)
+    train_config, overrides = joint_training_settings([get_material(m) for m in names], spec.profile, t.epochs, seed)
     train_config.update({k: v for k, v in (("batch_size", t.batch_size), ("learning_rate", t.learning_rate))
                          if v is not None})
     overrides.update({k: v for k, v in t.model.model_dump().items() if v is not None})
     return train_config, overrides
+
+
+def model_groups(spec: ExperimentSpec) -> list[list[str]]:
+    """The materials of each model the sweep trains: all of them together (`training.joint`), else one each."""
+    if spec.training.joint and len(spec.materials) > 1:
+        return [sorted(spec.materials)]
+    return [[m] for m in spec.materials]
 
 
 def measurements_of(spec: ExperimentSpec, material: str) -> list[Measurement]:

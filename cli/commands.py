@@ -70,10 +70,13 @@ def cmd_generate(args: argparse.Namespace) -> dict:
 
 
 def cmd_train(args: argparse.Namespace) -> dict:
-    from adaptigraph.dynamics.config import VARIANTS
-    from registry import resolve
+    from adaptigraph.dynamics.config import VARIANTS, joint_training_settings
+    from registry import get_material, material_list, resolve
 
-    resolve(args.material, args.profile)  # fail fast, before Prefect starts
+    materials = material_list(args.material)  # fail fast, before Prefect starts
+    for m in materials:
+        resolve(m, args.profile)
+    joint_training_settings([get_material(m) for m in materials], args.profile, args.epochs, args.seed)
     if args.variant not in VARIANTS:
         raise UsageError(f"--variant {args.variant!r}: choose one of {', '.join(VARIANTS)}")
     if args.epochs is not None and args.epochs < 1:
@@ -114,8 +117,14 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 
     result = evaluate(model=args.model, seeds=args.seeds, progress=not args.no_progress)
     print(result["table"], file=sys.stderr)
+    keys = ("methods", "gaps", "seeds", "models", "run_id", "plot", "results", "per_seed_runs")
+    if "materials" in result:  # a model of several materials: one comparison per material
+        for material, r in result["materials"].items():
+            print(f"plot ({material}): {r['plot']}", file=sys.stderr)
+        return {"materials": {m: {k: r[k] for k in keys} for m, r in result["materials"].items()},
+                "seeds": result["seeds"], "models": result["models"]}
     print(f"plot: {result['plot']}", file=sys.stderr)
-    return {k: result[k] for k in ("methods", "gaps", "seeds", "models", "run_id", "plot", "results", "per_seed_runs")}
+    return {k: result[k] for k in keys}
 
 
 def _check_model_and_file(model_ref: str, measurements: str):
@@ -189,12 +198,14 @@ def _spec_and_refresh(args: argparse.Namespace):
 
 def _print_sweep(result: dict) -> None:
     for key, r in result["results"].items():
+        several = "+" in key.rsplit(".", 1)[0]  # one model over several materials: results per material
         if "evaluate" in r:
-            methods = r["evaluate"]["methods"]
-            print(f"{key}: held-out rollout Chamfer " + ", ".join(
-                f"{name} {m['rollout_chamfer'] * 1e3:.1f} mm" for name, m in methods.items()), file=sys.stderr)
+            for material, e in (r["evaluate"].items() if several else [("", r["evaluate"])]):
+                print(f"{key}{' ' + material if material else ''}: held-out rollout Chamfer " + ", ".join(
+                    f"{name} {m['rollout_chamfer'] * 1e3:.1f} mm" for name, m in e["methods"].items()), file=sys.stderr)
         if "estimate" in r:
-            print(f"{key}: estimates in {r['estimate']['results']}", file=sys.stderr)
+            for material, e in (r["estimate"].items() if several else [("", r["estimate"])]):
+                print(f"{key}{' ' + material if material else ''}: estimates in {e['results']}", file=sys.stderr)
     print(f"executed: {', '.join(result['executed']) or 'nothing'}; cached: {', '.join(result['cached']) or 'nothing'}",
           file=sys.stderr)
     print(f"MLflow experiment {result['experiment']}, parent run {result['run_id']}", file=sys.stderr)

@@ -21,19 +21,19 @@ from cli.values import UsageError
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     from adaptigraph.dynamics.config import ModelInputError
-    from adaptigraph.dynamics.io import ModelFileError
-    from adaptigraph.dynamics.train import TrainingDiverged
     from adaptigraph.episodes import EpisodeFormatError
     from adaptigraph.experiment import SpecError
     from adaptigraph.settings import ServerUnreachable
     from registry import RegistryError
 
-    known = [UsageError, RegistryError, EpisodeFormatError, FileNotFoundError, ModelFileError, TrainingDiverged,
-             ModelInputError, SpecError, ServerUnreachable]
-    if "tasks.runs" in sys.modules:
-        known.append(sys.modules["tasks.runs"].RunLookupError)
-    if "tasks.tracking" in sys.modules:
-        known.append(sys.modules["tasks.tracking"].ModelReferenceError)
+    known = [UsageError, RegistryError, EpisodeFormatError, FileNotFoundError, ModelInputError, SpecError,
+             ServerUnreachable]
+    # errors of modules that load torch or MLflow: only raised once their module was imported, so a
+    # command that failed before needing them does not pay seconds of imports to say so
+    for module, name in (("adaptigraph.dynamics.io", "ModelFileError"), ("adaptigraph.dynamics.train", "TrainingDiverged"),
+                         ("tasks.runs", "RunLookupError"), ("tasks.tracking", "ModelReferenceError")):
+        if module in sys.modules:
+            known.append(getattr(sys.modules[module], name))
     return tuple(known)
 
 

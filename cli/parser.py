@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="simulation processes (default: one per core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p = add("train", cmd_train, "train a model variant on a material's data (cached; registered in MLflow)")
-    p.add_argument("--material", required=True)
+    p.add_argument("--material", required=True, help="a material, or several (rope,box): one model over all")
     p.add_argument("--profile", default="quick", help="data profile, also choosing the training budget")
     p.add_argument("--variant", default="ours", help="ours | separate_gnn | unified_gnn")
     p.add_argument("--seed", type=int, default=0)

@@ -7,9 +7,9 @@ import time
 from prefect import flow
 from prefect.futures import as_completed
 
-from adaptigraph.dynamics.config import ModelInputError, training_settings
+from adaptigraph.dynamics.config import ModelInputError, joint_training_settings, training_settings
 from flows.common import cached_call, refresh_requested
-from registry import get_material
+from registry import get_material, material_list
 from flows.estimation import estimate
 from flows.generate import generate
 from tasks.estimation import held_out_objects
@@ -36,29 +36,58 @@ def warm_start_ref(model: str) -> dict:
     return {"model_uri": model, "sha256": file_sha256(resolve_model(model))}
 
 
-def baseline_variants(datasets: list[dict]) -> list[str]:
-    """The paper's baselines for these data sets: Separate GNN, and Unified GNN when several materials."""
-    return ["separate_gnn"] + (["unified_gnn"] if len({d["material"] for d in datasets}) > 1 else [])
+def baseline_methods(datasets: list[dict]) -> dict[str, dict[str, tuple[str, list[dict]]]]:
+    """The paper's baselines for these data sets: per method and material, the variant of its model and the
+    data sets that model trains on. One material: Separate GNN. Several: Separate GNN (one model per
+    material, no φ), Unified GNN (one over all, no material or φ), and ours trained on each material alone
+    (what one model over all must match)."""
+    by_material: dict[str, list[dict]] = {}
+    for d in datasets:
+        by_material.setdefault(d["material"], []).append(d)
+    if len(by_material) == 1:
+        return {"separate_gnn": {m: ("separate_gnn", datasets) for m in by_material}}
+    return {"separate_gnn": {m: ("separate_gnn", ds) for m, ds in by_material.items()},
+            "unified_gnn": {m: ("unified_gnn", datasets) for m in by_material},
+            "ours_single_material": {m: ("ours", ds) for m, ds in by_material.items()}}
 
 
-def train_jobs(datasets: list[dict], jobs: list[tuple[str, dict]], profile: str, overrides: dict, progress: bool,
-               tracking: dict | None = None, side_by_side: int | None = None,
-               init: dict | None = None) -> list[tuple[dict, bool]]:
-    """Train (variant, train_config) jobs on the flow's task runner (threads, a core each, or a Dask
-    cluster), at most `side_by_side` at once (all by default): the next starts as soon as one ends,
+def variant_jobs(datasets: list[dict], names: list[str], train_config: dict) -> dict[str, dict]:
+    """What the train stage trains for `names` (variants or `baseline_methods`) at one seed -> {name: job}:
+    a variant over all the data sets; a baseline over several materials that is one model per material
+    (Separate GNN, ours on each alone) as one job per material ('separate_gnn.rope')."""
+    methods = baseline_methods(datasets)
+    jobs = {}
+    for name in names:
+        per = methods.get(name, {"": (name, datasets)})
+        if len({tuple(d["sha256"] for d in ds) for _, ds in per.values()}) == 1:
+            variant, ds = next(iter(per.values()))
+            jobs[name] = {"variant": variant, "train_config": train_config, "datasets": ds}
+        else:
+            for material, (variant, ds) in per.items():
+                jobs[f"{name}.{material}"] = {"variant": variant, "train_config": train_config, "datasets": ds}
+    return jobs
+
+
+def train_jobs(jobs: list[dict], profile: str, overrides: dict, progress: bool, tracking: dict | None = None,
+               side_by_side: int | None = None, init: dict | None = None) -> list[tuple[dict, bool]]:
+    """Train jobs ({variant, train_config, datasets}) on the flow's task runner (threads, a core each, or
+    a Dask cluster), at most `side_by_side` at once (all by default): the next starts as soon as one ends,
     a cache hit at once -> per job (ref, cache_hit), in order.
 
-    `init`: the model "ours" jobs warm-start from (baselines always train from scratch)."""
+    `init`: the model "ours" jobs over all the jobs' data sets warm-start from (baselines, and ours on one
+    material of several, always train from scratch)."""
+    everything = {d["sha256"] for job in jobs for d in job["datasets"]}
     out: list[tuple[dict, bool] | None] = [None] * len(jobs)
     limit = side_by_side or max(1, len(jobs))
     waiting, running = list(range(len(jobs))), {}
     while waiting or running:
         while waiting and len(running) < limit:
             i = waiting.pop(0)
-            variant, train_config = jobs[i]
-            args = dict(datasets=datasets, variant=variant, profile=profile, train_config=train_config,
-                        overrides=overrides, progress=progress, tracking=tracking,
-                        **({"init": init} if init and variant == "ours" else {}))
+            job = jobs[i]
+            warm = init and job["variant"] == "ours" and {d["sha256"] for d in job["datasets"]} == everything
+            args = dict(datasets=job["datasets"], variant=job["variant"], profile=profile,
+                        train_config=job["train_config"], overrides=overrides, progress=progress, tracking=tracking,
+                        **({"init": init} if warm else {}))
             fresh = refresh_requested(train_model, args)
             future = (train_model.with_options(refresh_cache=True) if fresh else train_model).submit(**args)
             running[future] = (i, args)
@@ -72,10 +101,12 @@ def train_jobs(datasets: list[dict], jobs: list[tuple[str, dict]], profile: str,
 
 
 def train_variants(datasets: list[dict], variants: list[str], profile: str, train_config: dict, overrides: dict,
-                   progress: bool, tracking: dict | None = None) -> dict[str, tuple[dict, bool]]:
-    """Train several variants side by side -> {variant: (ref, cache_hit)}."""
-    done = train_jobs(datasets, [(v, train_config) for v in variants], profile, overrides, progress, tracking)
-    return dict(zip(variants, done))
+                   progress: bool, tracking: dict | None = None,
+                   side_by_side: int | None = None) -> dict[str, tuple[dict, bool]]:
+    """Train variants and baselines (`variant_jobs`), `side_by_side` at once (all by default) -> {name: (ref,
+    cache_hit)}."""
+    jobs = variant_jobs(datasets, variants, train_config)
+    return dict(zip(jobs, train_jobs(list(jobs.values()), profile, overrides, progress, tracking, side_by_side)))
 
 
 def seed_configs(train_config: dict, seeds: int) -> list[dict]:
@@ -85,27 +116,54 @@ def seed_configs(train_config: dict, seeds: int) -> list[dict]:
     return [{**train_config, "seed": train_config["seed"] + i} for i in range(seeds)]
 
 
+def _job_key(variant: str, train_config: dict, datasets: list[dict]) -> tuple:
+    return variant, train_config["seed"], tuple(d["sha256"] for d in datasets)
+
+
 def evaluate_over_seeds(ours: dict, datasets: list[dict], profile: str, train_config: dict, overrides: dict,
                         seeds: int, progress: bool, tracking: dict | None = None, init: dict | None = None,
                         submit: bool = False, side_by_side: int | None = SIDE_BY_SIDE) -> tuple[dict, bool]:
-    """Ours (given, at train_config's seed) retrained at the other seeds, every baseline at every seed,
-    `side_by_side` trainings at a time; one held-out comparison per seed, then their pooling
-    (`pool_evaluations`) -> (pooled result, cache_hit of the pooling)."""
+    """Ours (given, at train_config's seed) retrained at the other seeds, every baseline (`baseline_methods`)
+    at every seed, `side_by_side` trainings at a time; per material, one held-out comparison per seed, then
+    their pooling (`pool_evaluations`) -> (pooled result, cache_hit of the pooling).
+
+    Over several materials the result is {materials: {material: pooled result}, table, seeds, models,
+    run_ids, plots}: one table per material (`per_material` reads either shape)."""
     configs = seed_configs(train_config, seeds)
-    baselines = baseline_variants(datasets)
-    jobs = [(v, c) for i, c in enumerate(configs) for v in (["ours"] if i else []) + baselines]
-    trained = dict(zip([(v, c["seed"]) for v, c in jobs],
-                       train_jobs(datasets, jobs, profile, overrides, progress, tracking, side_by_side, init)))
-    evaluations, models = [], []
+    methods = baseline_methods(datasets)
+    jobs: dict[tuple, dict] = {}
     for i, c in enumerate(configs):
-        mine = ours if i == 0 else trained[("ours", c["seed"])][0]
-        models.append(mine["model_uri"])
-        evaluations.append(cached_call(evaluate_models, _plotted, submit=submit,
-                                       ours={"model_uri": mine["model_uri"], "run_id": mine["run_id"]},
-                                       baselines={v: trained[(v, c["seed"])][0] for v in baselines},
-                                       datasets=datasets, train_config=c, tracking=tracking)[0])
-    return cached_call(pool_evaluations, _plotted, submit=submit, evaluations=evaluations,
-                       seeds=[c["seed"] for c in configs], models=models, ours_run_id=ours["run_id"], tracking=tracking)
+        wanted = ([("ours", datasets)] if i else []) + [job for per in methods.values() for job in per.values()]
+        for variant, ds in wanted:
+            jobs.setdefault(_job_key(variant, c, ds), {"variant": variant, "train_config": c, "datasets": ds})
+    trained = dict(zip(jobs, train_jobs(list(jobs.values()), profile, overrides, progress, tracking, side_by_side,
+                                        init)))
+    models = [ours["model_uri"]] + [trained[_job_key("ours", c, datasets)][0]["model_uri"] for c in configs[1:]]
+    pooled, hits = {}, []
+    for material in sorted({d["material"] for d in datasets}):
+        evaluations = []
+        for i, c in enumerate(configs):
+            mine = ours if i == 0 else trained[_job_key("ours", c, datasets)][0]
+            evaluations.append(cached_call(
+                evaluate_models, _plotted, submit=submit,
+                ours={"model_uri": mine["model_uri"], "run_id": mine["run_id"]},
+                baselines={name: trained[_job_key(per[material][0], c, per[material][1])][0]
+                           for name, per in methods.items()},
+                datasets=[d for d in datasets if d["material"] == material], train_config=c, tracking=tracking)[0])
+        pooled[material], hit = cached_call(pool_evaluations, _plotted, submit=submit, evaluations=evaluations,
+                                            seeds=[c["seed"] for c in configs], models=models,
+                                            ours_run_id=ours["run_id"], tracking=tracking)
+        hits.append(hit)
+    if len(pooled) == 1:
+        return next(iter(pooled.values())), hits[0]
+    return {"materials": pooled, "seeds": [c["seed"] for c in configs], "models": models,
+            "run_ids": {m: r["run_id"] for m, r in pooled.items()}, "plots": {m: r["plot"] for m, r in pooled.items()},
+            "table": "\n\n".join(f"{m}:\n{r['table']}" for m, r in pooled.items())}, all(hits)
+
+
+def per_material(result: dict, materials: list[str]) -> dict[str, dict]:
+    """{material: pooled comparison} of an `evaluate_over_seeds` result over `materials` (one or several)."""
+    return result["materials"] if "materials" in result else {materials[0]: result}
 
 
 def _plotted(result: dict) -> bool:
@@ -120,20 +178,23 @@ def train(material: str, profile: str = "quick", variant: str = "ours", seed: in
           progress: bool = True, init_model: str | None = None) -> dict:
     """Data (cached) then one trained, registered model; returns {model_uri, run_id, cache_hit, ...}.
 
+    `material`: one material, or several separated by commas ("rope,box"): one model over all of them.
     `init_model`: warm-start from that model (same network; inputs matched by name), for
     `WARM_START_EPOCHS` of the profile's epochs unless `epochs` says otherwise.
     """
     start = time.perf_counter()
+    materials = material_list(material)
     init = warm_start_ref(init_model) if init_model else None
-    data = generate(material=material, profile=profile, seed=seed, progress=progress)
-    train_config, overrides = training_settings(get_material(material), profile, epochs, seed, warm=init is not None)
+    datasets = [dataset_ref(generate(material=m, profile=profile, seed=seed, progress=progress)) for m in materials]
+    train_config, overrides = joint_training_settings([get_material(m) for m in materials], profile, epochs, seed,
+                                                      warm=init is not None)
     if init:  # the base model's network, so its weights fit
         overrides = describe_model(init["model_uri"]).get("overrides", overrides)
-    dataset = dataset_ref(data)
-    ref, hit = cached_call(train_model, model_ok, datasets=[dataset], variant=variant, profile=profile,
+    ref, hit = cached_call(train_model, model_ok, datasets=datasets, variant=variant, profile=profile,
                            train_config=train_config, overrides=overrides, progress=progress,
                            **({"init": init} if init else {}))
-    return {**ref, "cache_hit": hit, "dataset": dataset, "seconds": round(time.perf_counter() - start, 3)}
+    return {**ref, "cache_hit": hit, "dataset": datasets[0], "datasets": datasets,
+            "seconds": round(time.perf_counter() - start, 3)}
 
 
 @flow(name="evaluate")

@@ -23,13 +23,14 @@ from adaptigraph.experiment import (
     load_spec,
     parse_spec,
     measurements_of,
+    model_groups,
     resolve_paths,
     training_settings_of,
     upstream_of,
 )
 from flows.common import cached_call, refreshing
 from flows.generate import generation_args
-from flows.models import SIDE_BY_SIDE, baseline_variants, dataset_ref, evaluate_over_seeds, train_variants
+from flows.models import SIDE_BY_SIDE, baseline_methods, dataset_ref, evaluate_over_seeds, per_material, train_variants
 from tasks.data import generate_data, reference_ok
 from tasks.tracking import Lineage, ParentRun
 
@@ -117,12 +118,12 @@ def sweep_stages(spec: dict, stages: list[str], refresh: list[str]) -> dict:
         out: dict = {"experiment": experiment, "run_id": parent.run_id, "stages": stages, "refresh": refresh,
                      "results": {}}
         with refreshing(refreshed):
-            for material in spec.materials:
+            for materials in model_groups(spec):
                 for seed in spec.seeds:
-                    key = f"{material}.s{seed}"
-                    out["results"][key] = _material_seed(spec, material, seed, stages, tracking, lineage.under(key))
+                    key = f"{'+'.join(materials)}.s{seed}"
+                    out["results"][key] = _group_seed(spec, materials, seed, stages, tracking, lineage.under(key))
             if "evaluate" in stages:
-                out["champions"] = {m: crown_champion(parent, m) for m in spec.materials}
+                out["champions"] = {"+".join(g): crown_champion(parent, g) for g in model_groups(spec)}
         out["executed"] = lineage.executed
         out["cached"] = lineage.cached
         parent.log_artifact(write_json(out, results_file(f"sweep-{parent.run_id[:12]}.json")))
@@ -135,45 +136,61 @@ def _on_cluster() -> bool:
     return ctx is not None and type(ctx.task_runner).__name__ == "DaskTaskRunner"
 
 
-def _material_seed(spec: ExperimentSpec, material: str, seed: int, stages: list[str], tracking: dict,
-                   lineage: Lineage) -> dict:
+def _group_seed(spec: ExperimentSpec, materials: list[str], seed: int, stages: list[str], tracking: dict,
+                lineage: Lineage) -> dict:
+    """Every stage for one model of `materials` (one, or several with `training.joint`) at data seed `seed`.
+    Over several materials the per-material results (generate, evaluate, estimate) are keyed by material."""
     from flows.estimation import estimate_file
     from tasks.estimation import held_out_objects
     submit = _on_cluster()
+    several = len(materials) > 1
     out: dict = {}
-    args = generation_args(material, spec.profile, seed, workers=spec.cluster.workers)
-    data, hit = cached_call(generate_data, reference_ok, submit=submit, **args)
-    lineage.record("generate", data["path"], hit)
-    out["generate"] = {**data, "cache_hit": hit}
+    datasets = {}
+    for material in materials:
+        args = generation_args(material, spec.profile, seed, workers=spec.cluster.workers)
+        data, hit = cached_call(generate_data, reference_ok, submit=submit, **args)
+        lineage.record(f"generate.{material}" if several else "generate", data["path"], hit)
+        datasets[material] = dataset_ref(data)
+        out.setdefault("generate", {})[material] = {**data, "cache_hit": hit}
+    if not several:
+        out["generate"] = out["generate"][materials[0]]
     if "train" not in stages:
         return out
-    dataset = dataset_ref(data)
-    train_config, overrides = training_settings_of(spec, material, seed)
+    refs = list(datasets.values())
+    train_config, overrides = training_settings_of(spec, materials, seed)
     wanted = list(spec.training.variants)
-    if "evaluate" in stages:
-        wanted += [v for v in baseline_variants([dataset]) if v not in wanted]
-    trained = train_variants([dataset], wanted, spec.profile, train_config, overrides, True, tracking)
-    for variant, (ref, hit) in trained.items():
-        lineage.record(f"train.{variant}", ref["run_id"], hit)
+    if "evaluate" in stages:  # the evaluation's baselines at this seed, side by side with ours
+        wanted += [name for name in baseline_methods(refs) if name not in wanted]
+    trained = train_variants(refs, wanted, spec.profile, train_config, overrides, True, tracking,
+                             side_by_side=None if submit else SIDE_BY_SIDE)
+    for name, (ref, hit) in trained.items():
+        lineage.record(f"train.{name}", ref["run_id"], hit)
     out["train"] = {v: {**ref, "cache_hit": hit} for v, (ref, hit) in trained.items()}
     ours = trained["ours"][0]
     if "evaluate" in stages:
-        result, hit = evaluate_over_seeds({"model_uri": ours["model_uri"], "run_id": ours["run_id"]}, [dataset],
+        result, hit = evaluate_over_seeds({"model_uri": ours["model_uri"], "run_id": ours["run_id"]}, refs,
                                           spec.profile, train_config, overrides, spec.training.seeds, True, tracking,
                                           submit=submit, side_by_side=None if submit else SIDE_BY_SIDE)
-        lineage.record("evaluate", result["run_id"], hit)
-        out["evaluate"] = {**{k: result[k] for k in ("run_id", "methods", "gaps", "seeds", "models", "plot")},
-                           "cache_hit": hit}
+        keep = ("run_id", "methods", "gaps", "seeds", "models", "plot", "table")
+        pooled = {m: {**{k: r[k] for k in keep}, "cache_hit": hit} for m, r in per_material(result, materials).items()}
+        for m, r in pooled.items():
+            lineage.record(f"evaluate.{m}" if several else "evaluate", r["run_id"], hit)
+        out["evaluate"] = pooled if several else pooled[materials[0]]
     if "estimate" in stages:
-        objects, hit_objects = cached_call(held_out_objects, reference_ok, dataset=dataset,
-                                           train_config=train_config, count=spec.estimation.objects)
         e = spec.estimation
-        result, hit = estimate_file(ours["model_uri"], objects["path"], e.pushes, e.trials, seed, tracking)
-        lineage.record("estimate", result["run_id"], hit and hit_objects)
-        out["estimate"] = {"run_id": result["run_id"], "results": result["results"], "cache_hit": hit,
-                           "estimates": result["estimates"]}
+        estimates = {}
+        for material, dataset in datasets.items():
+            objects, hit_objects = cached_call(held_out_objects, reference_ok, dataset=dataset,
+                                               train_config=train_config, count=e.objects)
+            result, hit = estimate_file(ours["model_uri"], objects["path"], e.pushes, e.trials, seed, tracking)
+            lineage.record(f"estimate.{material}" if several else "estimate", result["run_id"], hit and hit_objects)
+            estimates[material] = {"run_id": result["run_id"], "results": result["results"], "cache_hit": hit,
+                                   "estimates": result["estimates"]}
+        out["estimate"] = estimates if several else estimates[materials[0]]
     if "discover" in stages:
-        out["discover"] = _discover(spec, material, ours["model_uri"], seed, tracking, lineage)
+        out["discover"] = {}
+        for material in materials:
+            out["discover"].update(_discover(spec, material, ours["model_uri"], seed, tracking, lineage))
     return out
 
 

@@ -16,7 +16,7 @@ from adaptigraph.hashing import value_sha256
 from registry.schema import Effect, Material, Profile, Quantity, Registry, RegistryError
 
 __all__ = ["Effect", "Material", "Profile", "Quantity", "Registry", "RegistryError",
-           "default_registry_path", "load_registry", "get_material", "get_profile", "material_digest", "resolve"]
+           "default_registry_path", "load_registry", "get_material", "get_profile", "material_digest", "material_list", "resolve"]
 
 DEFAULT_PATH = Path(__file__).with_name("materials.yaml")
 
@@ -76,6 +76,16 @@ def get_material(name: str, registry: Registry | None = None) -> Material:
         known = ", ".join(sorted(registry.materials))
         raise RegistryError(f"unknown material {name!r} (declared: {known})")
     return registry.materials[name]
+
+
+def material_list(text: str, registry: Registry | None = None) -> list[str]:
+    """The materials of "rope" or "rope,box" (sorted, as a model over several names them), each declared."""
+    names = sorted({m.strip() for m in text.split(",")} - {""})
+    if not names:
+        raise RegistryError(f"material {text!r}: name one material, or several separated by commas")
+    for name in names:
+        get_material(name, registry)
+    return names
 
 
 def get_profile(material: Material, name: str) -> Profile:

@@ -164,9 +164,13 @@ def evaluate_models(ours: dict, baselines: dict[str, dict], datasets: list[dict]
     methods = {name: {k: r["summary"][k] for k in ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")}
                for name, r in result["methods"].items()}
     client = mlflow.tracking.MlflowClient()
+    evaluated = sorted({d["material"] for d in datasets})
     for key, value in methods.get("ours_true_phi", {}).items():
         if isinstance(value, float):
-            client.log_metric(ours["run_id"], f"heldout.{key}", value)
+            for material in evaluated:  # a model of several materials is evaluated on one at a time
+                client.log_metric(ours["run_id"], f"heldout.{material}.{key}", value)
+            if len(evaluated) == 1:
+                client.log_metric(ours["run_id"], f"heldout.{key}", value)
     return {"run_id": run.info.run_id, "methods": methods, "gaps": result["gaps_vs_ours_true_phi"], "table": text,
             "plot": str(plot_path), "results": str(rows_path)}
 
@@ -207,28 +211,32 @@ def pool_evaluations(evaluations: list[dict], seeds: list[int], models: list[str
             "per_seed_runs": [e["run_id"] for e in evaluations]}
 
 
-def crown_champion(parent, material: str) -> str | None:
-    """Alias `champion` on the best validated `ours` version of the material: the largest data profile,
-    then the lowest held-out rollout Chamfer with true φ; recorded on the sweep's parent run (a ParentRun)."""
+def crown_champion(parent, materials: list[str]) -> str | None:
+    """Alias `champion` on the best validated `ours` version of the model of `materials` (one or several):
+    the largest data profile, then the lowest held-out rollout Chamfer with true φ (the mean over the
+    materials); recorded on the sweep's parent run (a ParentRun)."""
     from mlflow.tracking import MlflowClient
 
     from registry import get_material
 
     client = MlflowClient()
-    name = model_name(material, "ours")
-    profiles = get_material(material).profiles
+    group = "+".join(materials)
+    name = model_name(group, "ours")
+    profiles = get_material(materials[0]).profiles
     best, best_key = None, None
     for version in client.search_model_versions(f"name = '{name}'"):
-        metric = client.get_run(version.run_id).data.metrics.get("heldout.rollout_chamfer")
+        metrics = client.get_run(version.run_id).data.metrics
+        values = [metrics.get(f"heldout.{m}.rollout_chamfer", metrics.get("heldout.rollout_chamfer")
+                              if len(materials) == 1 else None) for m in materials]
         profile = version.tags.get("profile")
-        if metric is None or profile not in profiles:
+        if None in values or profile not in profiles:
             continue
-        key = (-profiles[profile].episodes, metric)
+        key = (-profiles[profile].episodes, sum(values) / len(values))
         if best_key is None or key < best_key:
             best, best_key = version, key
     if best is None:
         return None
     client.set_registered_model_alias(name, "champion", best.version)
     uri = f"models:/{name}/{best.version}"
-    parent.set_tag(f"champion.{material}", uri)
+    parent.set_tag(f"champion.{group}", uri)
     return uri

@@ -109,7 +109,8 @@ class ParentRun:
         self.client.log_batch(self.run_id, params=[Param(k[:250], str(v)[:6000]) for k, v in params.items()])
 
     def set_tag(self, key: str, value: str) -> None:
-        self.client.set_tag(self.run_id, key, value)
+        """`key` as MLflow allows it: a model of several materials, 'box+rope', is tagged 'box-rope'."""
+        self.client.set_tag(self.run_id, key.replace("+", "-"), value)
 
     def log_metric(self, key: str, value: float) -> None:
         self.client.log_metric(self.run_id, key, value)

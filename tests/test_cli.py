@@ -100,6 +100,7 @@ def test_generate_twice_reports_a_cache_hit(capfd):
 @pytest.mark.parametrize("args, message", [
     (("train", "--material", "rope", "--variant", "transformer"), "--variant 'transformer'"),
     (("train", "--material", "clay"), "unknown material 'clay'"),
+    (("train", "--material", "rope,clay"), "unknown material 'clay'"),
     (("train", "--material", "rope", "--epochs", "0"), "--epochs 0"),
     (("evaluate", "--model", "missing.pt"), "no such file"),
     (("train", "--material", "rope", "--profile", "tiny", "--init-from", "missing.pt"), "'missing.pt': no such file"),

@@ -14,11 +14,13 @@ METRIC = "rollout_chamfer"  # the headline: Chamfer between the predicted and re
 
 def methods_for(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator],
                 test: list[StepPush]) -> dict[str, tuple[LearnedSimulator, list[np.ndarray]]]:
-    """Each method's model and the normalized φ it is given for each test push."""
+    """Each method's model and the normalized φ it is given for each test push: a baseline conditioned on
+    φ (ours trained on one material alone, say) gets the true φ, the others φ's slot left at zero."""
     methods = {"ours_true_phi": (ours, [unit_phi(ours, p) for p in test]),
                "ours_without_adaptation": (ours, [np.asarray(ours.config.material(p.material).mean_phi()) for p in test])}
     for name, model in baselines.items():
-        methods[name] = (model, [np.zeros(len(model.config.material(p.material).properties)) for p in test])
+        methods[name] = (model, [unit_phi(model, p) if model.config.use_properties
+                                 else np.zeros(len(model.config.material(p.material).properties)) for p in test])
     return methods
 
 

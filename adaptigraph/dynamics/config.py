@@ -175,3 +175,17 @@ def training_settings(material: Material, profile: str, epochs: int | None, seed
         epochs = warm_epochs(config.epochs)
     config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
     return dataclasses.asdict(config), dict(overrides)
+
+
+def joint_training_settings(materials: list[Material], profile: str, epochs: int | None, seed: int,
+                            warm: bool = False) -> tuple[dict, dict]:
+    """`training_settings` of one model over several materials: the registry declares a budget per
+    material, so theirs must agree (a RegistryError naming the settings that differ otherwise)."""
+    first, *rest = [training_settings(m, profile, epochs, seed, warm) for m in materials]
+    for material, other in zip(materials[1:], rest):
+        differ = sorted(f"{part}.{k}" for part, a, b in (("training", first[0], other[0]), ("model", first[1], other[1]))
+                        for k in set(a) | set(b) if a.get(k) != b.get(k))
+        if differ:
+            raise RegistryError(f"materials {materials[0].name!r} and {material.name!r} declare different budgets for "
+                                f"profile {profile!r} ({', '.join(differ)}): a model over both needs one")
+    return first

@@ -45,3 +45,25 @@ def test_the_training_budget_is_not_part_of_the_data_key():
         update={"episodes": 3})}})
     assert tasks.data.dataset_name(longer, "tiny", 0, None) == tasks.data.dataset_name(rope, "tiny", 0, None)
     assert tasks.data.dataset_name(fewer, "tiny", 0, None) != tasks.data.dataset_name(rope, "tiny", 0, None)
+
+
+def test_one_model_over_several_materials_needs_one_budget():
+    from adaptigraph.dynamics.config import joint_training_settings
+
+    rope, box = get_material("rope"), get_material("box")
+    assert joint_training_settings([box, rope], "tiny", None, 3) == training_settings(rope, "tiny", None, 3)
+    longer = box.model_copy(update={"profiles": {**box.profiles, "tiny": box.profiles["tiny"].model_copy(
+        update={"training": {"epochs": 2, "batch_size": 8}})}})
+    with pytest.raises(RegistryError, match=r"materials 'rope' and 'box' declare different budgets for profile "
+                                            r"'tiny' \(training\.epochs\): a model over both needs one"):
+        joint_training_settings([rope, longer], "tiny", None, 0)
+
+
+def test_a_list_of_materials_is_sorted_and_each_one_declared():
+    from registry import material_list
+
+    assert material_list("rope, box") == ["box", "rope"] and material_list("rope") == ["rope"]
+    with pytest.raises(RegistryError, match=r"unknown material 'clay'"):
+        material_list("rope,clay")
+    with pytest.raises(RegistryError, match=r"name one material"):
+        material_list(" , ")
