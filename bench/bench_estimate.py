@@ -1,9 +1,10 @@
 """Benchmark: wall time of one rope object's estimation (50 trials, 5 interactions) on this machine.
 
-    python bench/bench_estimate.py --model MODEL [--data FILE [--truth FILE.truth.json]] [--objects 5] [--pushes 5]
+    python bench/bench_estimate.py --model MODEL [--data FILE [--truth FILE.truth.json]] [--material M] [--objects 5]
+                                   [--pushes 5]
 
 Without --data, the objects are the test split of the model's own training data set (never trained
-on). Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the
+on; for a model of several materials, that of --material). Prints seconds per object (goal: <= 3 s), and |error| and Spearman of the estimates when the
 file carries true properties, or --truth names the truth file that `adaptigraph measure` wrote beside
 it (measurements carry none, as from a rig) (goal at the quick profile: Spearman >= 0.9 over >= 20 objects). The
 seed base is the data's: the accuracy figures on fresh seeds come from bench_ordering.py.
@@ -33,6 +34,7 @@ def main() -> None:
     parser.add_argument("--truth", help="the truth file of a measure file (its true properties)")
     parser.add_argument("--objects", type=int, default=5)
     parser.add_argument("--pushes", type=int, default=5)
+    parser.add_argument("--material", help="a model of several materials: whose data set (default: the first)")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -41,7 +43,11 @@ def main() -> None:
         with EpisodeReader(args.data) as reader:
             names = set(reader.names[: args.objects])
     else:
-        args.data = extra["datasets"][0]["path"]
+        datasets = [d for d in extra["datasets"] if d["material"] == (args.material or extra["datasets"][0]["material"])]
+        if not datasets:
+            parser.error(f"--material {args.material}: the model was trained on "
+                         f"{', '.join(d['material'] for d in extra['datasets'])}")
+        args.data = datasets[0]["path"]
         names = set(splits(args.data, train_config_from(extra["train_config"]))["test"][: args.objects])
     start = time.perf_counter()
     adaptations = adapt_file(model, args.data, names, args.pushes, SearchConfig())
@@ -59,6 +65,15 @@ def main() -> None:
         print(score(adaptations))
     except ValueError as exc:
         print(exc)
+        return
+    known = [a for a in adaptations if a.truth]
+    names = list(known[0].properties)
+    error = np.array([[a.properties[p] - a.truth[p] for p in names] for a in known])  # registry units
+    print("mean |error| per property (registry units): " + ", ".join(
+        f"{p} {v:.4g}" for p, v in zip(names, np.abs(error).mean(axis=0))))
+    norm = np.linalg.norm(error, axis=1)
+    print(f"mean |error vector| over {', '.join(names)}: {norm.mean():.4g} (median {np.median(norm):.4g}, "
+          f"90th percentile {np.percentile(norm, 90):.4g}; box goal: mean |CoP error| <= 0.08)")
 
 
 if __name__ == "__main__":

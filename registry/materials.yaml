@@ -167,7 +167,7 @@ materials:
       tool_speed: 0.1
       settle_time: 0.5
       frame_rate: 30
-      workspace: [-0.35, 0.35, -0.225, 0.225]
+      workspace: [-0.5, 0.5, -0.4, 0.4]   # 1 m x 80 cm: a box up to 30 cm long, pushed up to 15 cm at a time, stays within reach of a push over 5 pushes (on 70 cm x 45 cm some fell off the edge)
     steps:
       tool_travel: 0.015
     graph:

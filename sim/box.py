@@ -36,6 +36,7 @@ ALONG, ACROSS = 11, 7  # particles along the long and the short side: at most 3 
 SLOP = 0.05  # mm
 FOOT = 0.01  # the support points' feet together weigh this share of the box
 FOOT_RADIUS = 1.0  # mm, of a foot's moment (a disc): negligible
+WORKSPACE_FILL = 0.3  # a new box's centre lies in the central 30% of the workspace (as a rope's does)
 RECTANGLE = 0.005  # m: how far recorded corners may be from a rectangle (sensor noise and calibration)
 CORNERS = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])  # normalized, counter-clockwise
 
@@ -96,10 +97,11 @@ class BoxScene(KinematicStick):
     # ---- set-up -------------------------------------------------------------------------
     def reset(self, geometry: dict[str, float], params: dict[str, float], rng: np.random.Generator) -> None:
         """A box of the sampled sides (the longer of `length` and `width` is its long side) and `height`,
-        at a random yaw and centre in the middle of the workspace, at rest."""
+        at a random yaw and centre in the central `WORKSPACE_FILL` of the workspace, at rest."""
         long, short = max(geometry["length"], geometry["width"]), min(geometry["length"], geometry["width"])
         x0, x1, y0, y1 = self.material.interaction.workspace
-        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) + rng.uniform(-1, 1, 2) * 0.25 * np.array([x1 - x0, y1 - y0])
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) + rng.uniform(-0.5, 0.5, 2) * WORKSPACE_FILL * np.array(
+            [x1 - x0, y1 - y0])
         self.build(centre, rng.uniform(-math.pi, math.pi), (long, short, geometry["height"]), params)
 
     def place(self, points: np.ndarray, params: dict[str, float]) -> None:

@@ -19,10 +19,11 @@ BASE = {"name": "t", "materials": ["rope"], "profile": "tiny"}
 
 def test_the_shipped_examples_validate():
     names = {p.stem for p in EXAMPLES}
-    assert {"quick", "paper", "tiny"} <= names
+    assert {"quick", "quick-two", "paper", "tiny"} <= names
     for path in EXAMPLES:
         spec = load_spec(path)
-        assert spec.materials == ["rope"] and spec.stages[0] == "generate"
+        assert spec.materials == (["rope", "box"] if path.stem == "quick-two" else ["rope"])
+        assert spec.stages[0] == "generate"
 
 
 @pytest.mark.parametrize("change, where, words", [
