@@ -43,6 +43,9 @@ def promote_effect(source: str | Path, target: str | Path, material: str, effect
         raise RegistryError(f"effect {effect!r} of {material!r} is absorbed exactly by the property "
                             f"{effects[effect]['absorbed_by']!r}: as a property it could not be estimated apart "
                             f"from it, and adding it cannot lower the error")
+    if (effects[effect] or {}).get("invisible"):
+        raise RegistryError(f"effect {effect!r} of {material!r} is declared invisible: no interaction brings it out, "
+                            f"so as a property it could not be estimated")
     declared = effects.pop(effect)
     prop = {"unit": declared["unit"], "description": declared.get("description", ""),
             "bounds": list(declared.get("bounds") or declared["range"]), "range": list(declared["range"]),

@@ -141,6 +141,7 @@ materials:
         separated_by: >-
           no push: the stick moves as commanded and every other force on the box (friction, the tilt's
           weight, inertia) scales with its mass, so the motion does not depend on it; weigh the box
+        invisible: true   # tests/sim/test_box.py: 0.2 and 1 kg boxes move identically, slow or fast
       damping:
         unit: 1/s
         description: linear and angular velocity damping

@@ -87,6 +87,8 @@ class Effect(_Frozen):
         "such a pair is reported inseparable, never one of them named")
     absorbed_by: Name | None = Field(None, description="a property whose fit takes this effect up exactly, "
                                      "at every interaction: no data tell them apart")
+    invisible: bool = Field(False, description="no interaction brings this effect out (the motion does not depend "
+                            "on it at all): never a diagnosis candidate, and add-effect refuses it")
 
     @model_validator(mode="after")
     def _check(self) -> Effect:
@@ -97,6 +99,8 @@ class Effect(_Frozen):
             raise ValueError(f"default {self.default} lies outside range {list(self.range)}")
         if self.bounds is not None and not self.bounds[0] <= lo <= hi <= self.bounds[1]:
             raise ValueError(f"bounds {list(self.bounds)} must contain range {list(self.range)}")
+        if self.invisible and self.absorbed_by:
+            raise ValueError("an effect is invisible or absorbed by a property, not both")
         return self
 
 

@@ -127,15 +127,21 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 0 else v
 
 
+def candidate_effects(material: Material) -> list[str]:
+    """The effects a diagnosis tries: every one the material declares but those declared invisible."""
+    return [n for n, e in material.effects.items() if not e.invisible]
+
+
 def probe(material: Material, episodes: list[Episode], config: ProbeConfig = ProbeConfig(),
           candidates: list[str] | None = None, progress=None) -> Probe:
     """Fit the base and every candidate effect on `episodes`; rank candidates by held-out gain (no null yet).
 
     Args:
-        candidates: effect names to try (default: every effect the material declares).
+        candidates: effect names to try (default: every effect the material declares, but those it
+            declares invisible: no interaction brings them out).
         progress: optional callable(str) told what is being simulated.
     """
-    names = list(material.effects) if candidates is None else candidates
+    names = candidate_effects(material) if candidates is None else candidates
     for n in names:
         material.check_effects({n: material.effects[n].default})
     from sim.replay import Replays

@@ -244,6 +244,18 @@ def test_an_effect_a_property_absorbs_exactly_is_not_promoted(tmp_path):
     assert not (tmp_path / "registry.yaml").exists()
 
 
+def test_an_effect_declared_invisible_is_not_promoted_nor_probed(tmp_path):
+    """Box mass: every force on a pushed box scales with its mass, so its motion does not depend on it."""
+    from adaptigraph.discovery.probe import candidate_effects
+    from registry import get_material
+
+    with pytest.raises(RegistryError, match=r"'mass' of 'box' is declared invisible"):
+        promote_effect(DEFAULT_PATH, tmp_path / "registry.yaml", "box", "mass")
+    assert not (tmp_path / "registry.yaml").exists()
+    tried = candidate_effects(get_material("box"))
+    assert "mass" not in tried and {"table_tilt", "stick_friction"} <= set(tried)
+
+
 def test_a_candidate_confused_with_a_property_is_named_only_when_scored_with_the_property_refitted():
     """Signatures are local: a knob moving the outcome like stiffness may still explain what no stiffness
     can, which the profile search (stiffness refitted along the value) shows; a gain at the base's φ could

@@ -57,6 +57,7 @@ def test_sampling_follows_the_declared_law():
     (lambda m: m["effects"].update(stiffness={"unit": "1", "default": 0, "range": [0, 1]}), "both as property"),
     (lambda m: m["particles"].update(recorded=500), "exceeds simulated"),
     (lambda m: m["effects"]["mass"].update(absorbed_by="length"), "absorbed_by 'length' is not a property"),
+    (lambda m: m["effects"]["mass"].update(invisible=True), "invisible or absorbed by a property, not both"),
 ])
 def test_invalid_registry_gives_one_line_naming_file_and_key(tmp_path, edit, message):
     path = write_registry(tmp_path, edit)

@@ -206,3 +206,17 @@ def test_a_box_file_whose_first_particles_are_no_rectangle_is_refused_in_one_lin
         import re
 
         assert re.search(rule, err[0]), err[0]
+
+
+@pytest.mark.parametrize("speed", [0.05, 0.3])
+def test_the_mass_the_registry_declares_invisible_changes_no_motion(speed):
+    assert BOX.effects["mass"].invisible
+    poses = []
+    for mass in (0.2, 1.0):
+        scene = scene_at(mass=mass, cop_x=0.25, cop_y=-0.1)
+        pushed(scene, (0.05, -SHORT / 2 - 0.03), (0.08, SHORT / 2 + 0.04), speed=speed)
+        for _ in range(25):  # the slide after the stick stops
+            scene.advance(0.02)
+        poses.append((*np.asarray(scene.body.position) / 1000.0, scene.body.angle))
+    assert abs(poses[0][2]) > 0.3  # the push turned the box
+    np.testing.assert_allclose(poses[0], poses[1], atol=1e-9)
