@@ -31,7 +31,8 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     # errors of modules that load torch or MLflow: only raised once their module was imported, so a
     # command that failed before needing them does not pay seconds of imports to say so
     for module, name in (("adaptigraph.dynamics.io", "ModelFileError"), ("adaptigraph.dynamics.train", "TrainingDiverged"),
-                         ("tasks.runs", "RunLookupError"), ("tasks.tracking", "ModelReferenceError")):
+                         ("tasks.runs", "RunLookupError"), ("tasks.tracking", "ModelReferenceError"),
+                         ("sim.replay", "UnsupportedPush")):
         if module in sys.modules:
             known.append(getattr(sys.modules[module], name))
     return tuple(known)

@@ -12,15 +12,31 @@ from typing import Self
 import numpy as np
 
 from adaptigraph.episodes import Push
+from adaptigraph.episodes.tools import STEADY, STRAIGHT, straightness, tool_pose
 from registry import Material
 from sim import build_scene
 
 
-def tool_motion(push: Push) -> tuple[np.ndarray, np.ndarray, float]:
+class UnsupportedPush(ValueError):
+    """A recorded push the scenes cannot replay (a curved track, a turning tool); one line."""
+
+
+def tool_motion(push: Push, where: str = "a push") -> tuple[np.ndarray, np.ndarray, float]:
     """Start and end (x, y) of the tool's straight track and its speed (m/s), from the recorded frames:
     the slope of distance over time while it moves (the time it stops is known only to a frame, 3% of
-    a 1 s push at 30 FPS)."""
-    centre = np.asarray(push.tool, np.float64).mean(axis=1)[:, :2]
+    a 1 s push at 30 FPS). The pose is the tool particles' (`tool_pose`), one particle or several.
+
+    Raises:
+        UnsupportedPush: the track is not straight or the tool turns (the scenes replay straight pushes
+            of a tool that keeps its yaw); the message starts with `where`.
+    """
+    stray, turn = straightness(push.tool)
+    wrong = ([f"turns by {np.degrees(turn):.1f} deg"] if turn > STEADY else []) + \
+        ([f"leaves its straight track by {stray * 1e3:.1f} mm"] if stray > STRAIGHT else [])
+    if wrong:
+        raise UnsupportedPush(f"{where}: the tool {' and '.join(wrong)}; the simulators replay straight pushes of a "
+                              f"tool that keeps its yaw (within {STRAIGHT * 1e3:.0f} mm and {np.degrees(STEADY):.0f} deg)")
+    centre = tool_pose(push.tool)[0]
     path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
     time = np.asarray(push.time, np.float64)
     inside = (path > 1e-6) & (path < path[-1] - 1e-6)  # frames while the tool moves: distance linear in time

@@ -144,7 +144,11 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
     names = candidate_effects(material) if candidates is None else candidates
     for n in names:
         material.check_effects({n: material.effects[n].default})
-    from sim.replay import Replays
+    from sim.replay import Replays, tool_motion
+
+    for e in episodes:  # every push one the scenes can replay (UnsupportedPush, naming it), before any replay
+        for k, p in enumerate(e.pushes):
+            tool_motion(p, f"episode {e.name!r}, push {k}")
 
     from threadpoolctl import threadpool_limits
 

@@ -29,22 +29,31 @@ class CuriosityConfig:
     seed: int = 0
 
 
-def tool_path(action: np.ndarray, travel: float, height: float) -> np.ndarray:
-    """[S + 1, 1, 3] tool positions at the model steps of a straight push (start, every `travel`, end, end)."""
+def tool_path(action: np.ndarray, travel: float, height: float, shape: np.ndarray | None = None) -> np.ndarray:
+    """[S + 1, M, 3] tool particles at the model steps of a straight push (start, every `travel`, end, end).
+
+    `shape` [M, 2]: the tool's particles about its centre in the push's frame (x along the push; see
+    `adaptigraph.episodes.tools.tool_shape`); default one particle, a stick."""
     start, end = action[:2], action[2:]
     length = float(np.linalg.norm(end - start))
     along = np.arange(0.0, length, travel)
     direction = (end - start) / max(length, 1e-9)
     xy = np.concatenate([start + along[:, None] * direction, end[None], end[None]])
-    return np.concatenate([xy, np.full((len(xy), 1), height)], axis=1)[:, None, :]
+    shape = np.zeros((1, 2)) if shape is None else np.asarray(shape, np.float64)
+    left = np.array([-direction[1], direction[0]])
+    offsets = shape[:, :1] * direction + shape[:, 1:] * left  # [M, 2] in the table plane
+    points = xy[:, None, :] + offsets[None]
+    return np.concatenate([points, np.full(points.shape[:2] + (1,), height)], axis=2)
 
 
 def score(model: LearnedSimulator, material: str, obj: np.ndarray, actions: np.ndarray, unit_phi: np.ndarray,
-          workspace: tuple[float, float, float, float], config: CuriosityConfig) -> np.ndarray:
-    """[C] predicted Chamfer displacement of each candidate push minus the penalties."""
+          workspace: tuple[float, float, float, float], config: CuriosityConfig,
+          shape: np.ndarray | None = None) -> np.ndarray:
+    """[C] predicted Chamfer displacement of each candidate push (of a tool of `shape`, see `tool_path`)
+    minus the penalties."""
     info = model.config.material(material)
     height = float(obj[:, 2].mean())
-    paths = [tool_path(a, info.tool_travel, height) for a in actions]
+    paths = [tool_path(a, info.tool_travel, height, shape) for a in actions]
     out = np.full(len(actions), -PENALTY)
     x0, x1, y0, y1 = workspace
     current = torch.from_numpy(obj.astype(np.float64))
@@ -77,19 +86,21 @@ def sample_actions(obj: np.ndarray, count: int, push_length: tuple[float, float]
 
 def choose_push(model: LearnedSimulator, material: str, obj: np.ndarray, unit_phi: np.ndarray,
                 workspace: tuple[float, float, float, float], push_length: tuple[float, float],
-                config: CuriosityConfig, rng: np.random.Generator) -> np.ndarray:
-    """The push [x0, y0, x1, y1] (m) maximizing the penalized predicted displacement, by MPPI.
+                config: CuriosityConfig, rng: np.random.Generator, shape: np.ndarray | None = None) -> np.ndarray:
+    """The push [x0, y0, x1, y1] (m) of the tool's centre maximizing the penalized predicted displacement,
+    by MPPI.
 
-    workspace and push_length come from the material's registry entry (`interaction`).
+    workspace and push_length come from the material's registry entry (`interaction`); `shape` is the
+    tool's (`tool_path`; default a stick).
     """
     actions = sample_actions(obj, config.samples, push_length, rng)
-    scores = score(model, material, obj, actions, unit_phi, workspace, config)
+    scores = score(model, material, obj, actions, unit_phi, workspace, config, shape)
     best, best_score = actions[np.argmax(scores)], scores.max()
     for _ in range(config.iterations):
         weights = np.exp((scores - scores.max()) / config.temperature)
         mean = (weights / weights.sum()) @ actions
         actions = mean + rng.normal(scale=config.noise, size=(config.samples, 4))
-        scores = score(model, material, obj, actions, unit_phi, workspace, config)
+        scores = score(model, material, obj, actions, unit_phi, workspace, config, shape)
         if scores.max() > best_score:
             best, best_score = actions[np.argmax(scores)], scores.max()
     return best

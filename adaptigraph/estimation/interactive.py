@@ -9,6 +9,7 @@ import numpy as np
 
 from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
 from adaptigraph.episodes import Episode
+from adaptigraph.episodes.tools import tool_shape
 from adaptigraph.estimation.adapt import adapt
 from adaptigraph.estimation.curiosity import CuriosityConfig, choose_push
 from adaptigraph.estimation.search import SearchConfig
@@ -20,9 +21,10 @@ from sim.episode import record_push
 
 def interact(model: LearnedSimulator, material: Material, seed: int, strategy: str, interactions: int,
              search: SearchConfig, curiosity: CuriosityConfig) -> list[float]:
-    """|normalized φ error| of the first property after each of `interactions` pushes on one object.
+    """Mean |normalized φ error| over the properties after each of `interactions` pushes on one object.
 
-    strategy: "curiosity" (the model chooses) or "random" (the registry's push sampler).
+    strategy: "curiosity" (the model chooses) or "random" (the registry's push sampler). A tool of several
+    particles keeps the shape its last recorded push shows (`tool_shape`).
     """
     if strategy not in ("curiosity", "random"):
         raise ValueError(f"unknown strategy {strategy!r} (curiosity | random)")
@@ -36,11 +38,17 @@ def interact(model: LearnedSimulator, material: Material, seed: int, strategy: s
     truth = normalize_phi(info.scales, [properties[k] for k in info.properties])
     belief = np.asarray(info.mean_phi())
     pushes, errors = [], []
+    shape = np.zeros((1, 2)) if material.tool.particles == 1 else None  # a stick: one particle at its axis
     for _ in range(interactions):
         obj = scene.positions()[keep]
+        if shape is None and pushes:  # a tool of several particles: its shape as the last push recorded it
+            shape = tool_shape(pushes[-1].tool)
         if strategy == "curiosity":
+            if shape is None:
+                raise ValueError(f"curiosity with a tool of {material.tool.particles} particles needs one recorded "
+                                 "push to read its shape: start with a random push")
             action = choose_push(model, material.name, obj, belief, material.interaction.workspace,
-                                 material.interaction.push_length, curiosity, rng)
+                                 material.interaction.push_length, curiosity, rng, shape)
         else:
             action = push_sampler(material.interaction.sampler)(scene.positions(), material, rng)
         pushes.append(record_push(scene, action, material, keep))
@@ -48,7 +56,7 @@ def interact(model: LearnedSimulator, material: Material, seed: int, strategy: s
                           pushes=tuple(pushes))
         result = adapt(model, episode, material.name, None, search)
         belief = result.estimate.mean
-        errors.append(float(abs(result.estimate.phi[0] - truth[0])))
+        errors.append(float(np.abs(result.estimate.phi - truth).mean()))
     return errors
 
 

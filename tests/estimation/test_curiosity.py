@@ -60,3 +60,28 @@ def test_interactive_estimation_runs_against_the_simulator(model, strategy):
                       search=SearchConfig(trials=4, batch=4, startup=4, grid=9),
                       curiosity=CuriosityConfig(samples=8, iterations=1))
     assert len(errors) == 2 and all(0 <= e <= 1.4 for e in errors)
+
+
+def test_a_tool_of_several_particles_keeps_its_shape_across_the_push_direction():
+    """A board's face, 3 particles 5 cm apart across the push: carried along whatever the direction."""
+    from adaptigraph.episodes.tools import tool_shape
+
+    shape = np.array([[0.0, -0.05], [0.0, 0.0], [0.0, 0.05]])
+    path = tool_path(np.array([0.0, 0.0, 0.0, 0.1]), 0.015, 0.02, shape)  # pushing along +y
+    assert path.shape == (9, 3, 3)
+    np.testing.assert_allclose(path[0, :, :2], [[0.05, 0.0], [0.0, 0.0], [-0.05, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(path[:, 1, :2], tool_path(np.array([0.0, 0.0, 0.0, 0.1]), 0.015, 0.02)[:, 0, :2])
+    np.testing.assert_allclose(tool_shape(path), shape, atol=1e-12)  # read back from the particles
+
+
+def test_curiosity_runs_for_the_box_and_scores_both_of_its_properties():
+    from adaptigraph.dynamics.config import MaterialInfo, ModelConfig
+
+    box = get_material("box")
+    torch.manual_seed(0)
+    model = LearnedSimulator(ModelConfig(materials=(MaterialInfo.from_registry(box),), hidden=16,
+                                         propagation_steps=1, mlp_layers=1)).eval()
+    errors = interact(model, box, seed=3, strategy="curiosity", interactions=1,
+                      search=SearchConfig(trials=4, batch=4, startup=4, grid=9),
+                      curiosity=CuriosityConfig(samples=8, iterations=1))
+    assert len(errors) == 1 and 0 <= errors[0] <= 1.0
