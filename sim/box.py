@@ -41,6 +41,27 @@ RECTANGLE = 0.005  # m: how far recorded corners may be from a rectangle (sensor
 CORNERS = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])  # normalized, counter-clockwise
 
 
+def rectangle_pose(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The rectangle through [T, 4, 2] corners (counter-clockwise): centre [T, 2] (their mean), unit
+    direction [T, 2] of its first side (the mean of sides 0->1 and 3->2), and its sides [T] along and
+    across (their mean lengths)."""
+    centre = corners.mean(axis=1)
+    along = (corners[:, 1] - corners[:, 0] + corners[:, 2] - corners[:, 3]) / 2
+    across = (corners[:, 3] - corners[:, 0] + corners[:, 2] - corners[:, 1]) / 2
+    length = np.linalg.norm(along, axis=1)
+    u = along / np.maximum(length, 1e-12)[:, None]
+    width = -across[:, 0] * u[:, 1] + across[:, 1] * u[:, 0]
+    return centre, u, length, width
+
+
+def fitted_rectangle(corners: np.ndarray) -> np.ndarray:
+    """[T, 4, 2] the corners of `rectangle_pose(corners)`."""
+    centre, u, length, width = rectangle_pose(corners)
+    n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    return centre[:, None] + (CORNERS[None, :, :1] * length[:, None, None] * u[:, None]
+                              + CORNERS[None, :, 1:] * width[:, None, None] * n[:, None])
+
+
 def grid_points() -> np.ndarray:
     """[ALONG * ACROSS, 2] normalized box coordinates of the particles: the corners first, then the rest."""
     xs, ys = np.linspace(-0.5, 0.5, ALONG), np.linspace(-0.5, 0.5, ACROSS)
@@ -108,11 +129,9 @@ class BoxScene(KinematicStick):
         """The box at rest through an observed frame: its first four points are the top corners (the
         spec's order), which give its pose and sides; the height is theirs."""
         corners = np.asarray(points, np.float64)[:4]
-        centre = corners[:, :2].mean(axis=0)
-        along = (corners[1, :2] - corners[0, :2] + corners[2, :2] - corners[3, :2]) / 2
-        across = (corners[3, :2] - corners[0, :2] + corners[2, :2] - corners[1, :2]) / 2
-        self.build(centre, math.atan2(along[1], along[0]),
-                   (float(np.linalg.norm(along)), float(np.linalg.norm(across)), float(corners[:, 2].mean())), params)
+        centre, u, length, width = (v[0] for v in rectangle_pose(corners[None, :, :2]))
+        self.build(centre, math.atan2(u[1], u[0]), (float(length), float(abs(width)), float(corners[:, 2].mean())),
+                   params)
 
     def build(self, centre: np.ndarray, yaw: float, size: tuple[float, float, float], params: dict[str, float]) -> None:
         """A new space with the box at `centre` (m), turned by `yaw` (rad), of `size` (m), at rest."""
@@ -159,21 +178,21 @@ class BoxScene(KinematicStick):
 
     @staticmethod
     def check(frames: np.ndarray) -> str | None:
-        """A box's frames start with its four top corners, counter-clockwise: a rectangle within
-        `RECTANGLE` (opposite sides equal, diagonals equal) in every frame."""
+        """A box's frames start with its four top corners, counter-clockwise: each within `RECTANGLE` of
+        the rectangle fitted through them (centre, long-side direction and sides from the corners'
+        means), in every frame."""
         frames = np.asarray(frames, np.float64)
         if frames.shape[1] < 4:
             return f"{frames.shape[1]} particles: a box's frames start with its 4 top corners"
         c = frames[:, :4, :2]
         sides = np.roll(c, -1, axis=1) - c  # 0->1, 1->2, 2->3, 3->0
-        errors = np.stack([np.linalg.norm(sides[:, 0] + sides[:, 2], axis=1),
-                           np.linalg.norm(sides[:, 1] + sides[:, 3], axis=1),
-                           np.abs(np.linalg.norm(c[:, 2] - c[:, 0], axis=1) - np.linalg.norm(c[:, 3] - c[:, 1], axis=1))])
-        worst = np.unravel_index(np.argmax(errors), errors.shape)
-        if errors[worst] > RECTANGLE:
-            what = ("opposite sides 0->1 and 2->3 differ", "opposite sides 1->2 and 3->0 differ", "the diagonals differ")
-            return (f"frame {worst[1]}: the first 4 particles are not a box's corners ({what[worst[0]]} by "
-                    f"{errors[worst] * 1e3:.1f} mm, more than {RECTANGLE * 1e3:g} mm)")
+        fitted = fitted_rectangle(c)
+        errors = np.linalg.norm(c - fitted, axis=2)  # [T, 4]
+        frame, corner = np.unravel_index(np.argmax(errors), errors.shape)
+        if errors[frame, corner] > RECTANGLE:
+            return (f"frame {frame}: the first 4 particles are not a box's corners (corner {corner} lies "
+                    f"{errors[frame, corner] * 1e3:.1f} mm from the rectangle fitted through them, more than "
+                    f"{RECTANGLE * 1e3:g} mm)")
         turn = sides[:, 0, 0] * sides[:, 1, 1] - sides[:, 0, 1] * sides[:, 1, 0]
         if (turn <= 0).any():
             return f"frame {int(np.argmax(turn <= 0))}: the corners run clockwise (the spec: counter-clockwise from above)"

@@ -2,6 +2,9 @@
 paper's baselines (Separate GNN per material, Unified GNN over both, ours on each material alone), and one
 comparison and one estimate per material."""
 
+import json
+
+import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
@@ -65,3 +68,49 @@ def test_the_joint_model_is_crowned_and_its_lineage_is_on_the_parent_run(swept):
     tags = client.get_run(swept["run_id"]).data.tags
     assert tags["lineage.box-rope.s13.train.ours"] == swept["results"][KEY]["train"]["ours"]["run_id"]
     assert f"{KEY}.evaluate.box" in swept["executed"] and f"{KEY}.estimate.rope" in swept["executed"]
+
+
+def _rig_file(path):
+    """Box measurements as another program would write them (raw h5py, the spec only): 20 points (the 4
+    corners, then 16 of the top face), 15 frames a second, 1 mm noise, no properties, no effects."""
+    import h5py
+
+    from registry import get_material
+    from sim.box import BoxScene
+    from sim.episode import record_push
+
+    box = get_material("box")
+    scene = BoxScene(box)
+    scene.build(np.array([0.0, 0.0]), 0.3, (0.24, 0.12, 0.05), box.physical_parameters({"cop_x": 0.3, "cop_y": -0.2}))
+    rng = np.random.default_rng(5)
+    keep = np.concatenate([np.arange(4), 4 + rng.choice(len(scene.positions()) - 4, 16, replace=False)])
+    with h5py.File(path, "w") as f:
+        f.attrs.update({"format": "adaptigraph-episodes", "version": 1, "material": "box", "source": "a rig"})
+        episode = f.create_group("episodes/rig-0")
+        episode.attrs.update({"tool": "stick", "tool_radius": 0.01})
+        for k, action in enumerate(([-0.2, 0.03, 0.05, 0.03], [0.25, -0.1, 0.1, -0.02], [0.0, 0.2, 0.0, 0.05])):
+            push = record_push(scene, np.array(action), box, keep)
+            frames = slice(None, None, 2)
+            group = episode.create_group(f"pushes/{k:02d}")
+            group["object"] = (push.object[frames] + rng.normal(0, 0.001, push.object[frames].shape)).astype(np.float32)
+            group["tool"] = push.tool[frames]
+            group["time"] = push.time[frames]
+            group["action"] = push.action
+            group.attrs["correspondence"] = True
+    return path
+
+
+def test_box_measurements_from_another_program_are_estimated_and_compared_unchanged(swept, tmp_path, capfd):
+    from cli.main import main
+
+    path = _rig_file(tmp_path / "rig.h5")
+    model = swept["results"][KEY]["train"]["ours"]["model_uri"]
+    capfd.readouterr()
+    assert main(["estimate", "--model", model, "--measurements", str(path), "--trials", "4", "--json"]) == 0
+    estimates = json.loads(capfd.readouterr().out)["estimates"]
+    assert set(estimates) == {"rig-0"} and set(estimates["rig-0"]["phi"]) == {"cop_x", "cop_y"}
+    assert estimates["rig-0"]["truth"] is None
+    assert main(["compare", "--model", model, "--measurements", str(path), "--trials", "4", "--json"]) == 0
+    compared = json.loads(capfd.readouterr().out)
+    assert compared["summary"]["rollout_chamfer"] > 0 and compared["null_summary"]["rollout_chamfer"] > 0
+    assert set(compared["estimates"]) == {"rig-0"}

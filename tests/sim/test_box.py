@@ -191,11 +191,14 @@ def test_a_box_file_whose_first_particles_are_no_rectangle_is_refused_in_one_lin
     good = _box_file(tmp_path / "good.h5", np.stack([frame, frame]))
     assert main(["validate", str(good)]) == 0
     skewed = frame.copy()
-    skewed[2, 0] += 0.008  # corner 2 moved 8 mm along x
+    nearly = frame.copy()
+    nearly[2, 0] += 0.008  # corner 2 moved 8 mm along x: 4 mm from the rectangle fitted through the corners
+    assert main(["validate", str(_box_file(tmp_path / "nearly.h5", np.stack([frame, nearly])))]) == 0
+    skewed[2, 0] += 0.012  # 12 mm: 6 mm from it
     few = frame[:3]
     clockwise = frame[[0, 3, 2, 1]]
     short = frame[[1, 2, 3, 0]]
-    for name, frames, rule in (("skewed.h5", np.stack([frame, skewed]), r"frame 1: the first 4 particles are not a box's corners"),
+    for name, frames, rule in (("skewed.h5", np.stack([frame, skewed]), r"frame 1: the first 4 particles are not a box's corners \(corner [12] lies 6\.0 mm from the rectangle"),
                                ("few.h5", np.stack([few, few]), r"3 particles: a box's frames start with its 4 top corners"),
                                ("clockwise.h5", np.stack([clockwise] * 2), r"frame 0: the corners run clockwise"),
                                ("short.h5", np.stack([short] * 2), r"frame 0: corner 0 -> 1 runs along a short side")):
