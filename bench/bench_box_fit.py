@@ -26,8 +26,7 @@ def main():
     from adaptigraph.dynamics.evaluate import rollout_pushes, unit_phi, one_step_errors
     box = get_material("box")
     path = Path(tempfile.mkdtemp()) / "box16.h5"
-    if not path.exists():
-        generate_dataset(box, Profile(episodes=16, pushes=3), 424242, path, workers=2)
+    generate_dataset(box, Profile(episodes=16, pushes=3), 424242, path, workers=2)
     cfg = TrainConfig(epochs=25, validation_fraction=0.1, test_fraction=0.1, threads=2)
     t = time.time()
     res = fit([str(path)], "ours", cfg, {}, progress=False)

@@ -198,13 +198,14 @@ def _spec_and_refresh(args: argparse.Namespace):
 
 def _print_sweep(result: dict) -> None:
     for key, r in result["results"].items():
-        several = "+" in key.rsplit(".", 1)[0]  # one model over several materials: results per material
-        if "evaluate" in r:
-            for material, e in (r["evaluate"].items() if several else [("", r["evaluate"])]):
+        if "evaluate" in r:  # one result, or one per material (a model over several)
+            per = r["evaluate"] if "methods" not in r["evaluate"] else {"": r["evaluate"]}
+            for material, e in per.items():
                 print(f"{key}{' ' + material if material else ''}: held-out rollout Chamfer " + ", ".join(
                     f"{name} {m['rollout_chamfer'] * 1e3:.1f} mm" for name, m in e["methods"].items()), file=sys.stderr)
         if "estimate" in r:
-            for material, e in (r["estimate"].items() if several else [("", r["estimate"])]):
+            per = r["estimate"] if "results" not in r["estimate"] else {"": r["estimate"]}
+            for material, e in per.items():
                 print(f"{key}{' ' + material if material else ''}: estimates in {e['results']}", file=sys.stderr)
     print(f"executed: {', '.join(result['executed']) or 'nothing'}; cached: {', '.join(result['cached']) or 'nothing'}",
           file=sys.stderr)
