@@ -1,14 +1,18 @@
-"""Benchmark (a diagnostic): can the box model fit its own training pushes?
+"""Benchmark (a diagnostic): does the box model fit its training pushes, and does it carry to new boxes?
 
-    python bench/bench_box_fit.py
+    python bench/bench_box_fit.py [--boxes 200] [--pushes 3] [--epochs 20] [--seed 424242]
 
-Simulates 16 boxes x 3 pushes (data seed 424242) into a temporary folder, trains the default
-*Ours* on them for 25 epochs, then rolls out every training push with the true and with a mid-range
-phi and prints the final-state centre error, the correlation of predicted with true turns, and the
-one-step MSE against predicting no motion. A model that fits its data beats "still" by far.
+Simulates BOXES boxes x PUSHES pushes (data seed SEED; no setting was tuned on it) into a temporary
+folder, trains the default *Ours* on the box alone (70/10/20 split by box, the checkpoint kept by
+validation rollout error), then rolls out every training and every held-out push from its first state
+along the recorded tool path, with the true CoP and with the training mean (*w/o adaptation*), and
+prints per split: the box's mean displacement over a push, the distance of the predicted final centre
+from the true one (doing nothing scores the displacement itself), how well predicted and true turns
+agree (correlation, mean absolute error), and the one-step MSE against predicting no motion.
 """
 from __future__ import annotations
 
+import argparse
 import tempfile
 import time
 
@@ -16,37 +20,61 @@ import numpy as np
 import torch
 
 
-def main():
+def pose(x: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and yaw of a box frame (corners first, the spec's box rule)."""
+    c = x[:4, :2].mean(axis=0)
+    u = x[1, :2] - x[0, :2]
+    return c, float(np.arctan2(u[1], u[0]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--boxes", type=int, default=200)
+    parser.add_argument("--pushes", type=int, default=3)
+    parser.add_argument("--epochs", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=424242, help="data seed")
+    args = parser.parse_args()
     torch.set_num_threads(2)
     from pathlib import Path
-    from registry import get_material, Profile
-    from sim.dataset import generate_dataset
+
     from adaptigraph.dynamics.config import TrainConfig
+    from adaptigraph.dynamics.evaluate import one_step_errors, rollout_pushes, unit_phi
     from adaptigraph.dynamics.pipeline import fit, load_split
-    from adaptigraph.dynamics.evaluate import rollout_pushes, unit_phi, one_step_errors
+    from registry import Profile, get_material
+    from sim.dataset import generate_dataset
+
     box = get_material("box")
-    path = Path(tempfile.mkdtemp()) / "box16.h5"
-    generate_dataset(box, Profile(episodes=16, pushes=3), 424242, path, workers=2)
-    cfg = TrainConfig(epochs=25, validation_fraction=0.1, test_fraction=0.1, threads=2)
-    t = time.time()
+    path = Path(tempfile.mkdtemp()) / "boxes.h5"
+    generate_dataset(box, Profile(episodes=args.boxes, pushes=args.pushes), args.seed, path, workers=2)
+    cfg = TrainConfig(epochs=args.epochs, validation_fraction=0.1, test_fraction=0.2, threads=2)
+    started = time.time()
     res = fit([str(path)], "ours", cfg, {}, progress=False)
-    print("trained", round(time.time() - t), "s; history", [round(h["validation_rollout"] * 1e3, 1) for h in res.history])
+    print(f"{args.boxes} boxes x {args.pushes} pushes, data seed {args.seed}; trained {args.epochs} epochs in "
+          f"{time.time() - started:.0f} s, kept epoch {res.best_epoch}; validation rollout (mm):",
+          [round(h["validation_rollout"] * 1e3, 1) for h in res.history])
     model = res.model
-    train = load_split([str(path)], cfg, "train", {"box": 0.015})
-    def pose(x):
-        c = x[:4, :2].mean(0); u = x[1, :2] - x[0, :2]; return c, np.arctan2(u[1], u[0])
-    for label, phis in (("true", [unit_phi(model, p) for p in train]), ("mid", [np.array([0.5, 0.5])] * len(train))):
-        pred = rollout_pushes(model, train, phis)
-        at, ap, ec, dt = [], [], [], []
-        for p, q in zip(train, pred):
-            c0, a0 = pose(p.steps.object[0]); c1, a1 = pose(p.steps.object[-1]); cq, aq = pose(q[-1])
-            at.append(np.degrees(np.angle(np.exp(1j * (a1 - a0))))); ap.append(np.degrees(np.angle(np.exp(1j * (aq - a0)))))
-            ec.append(np.linalg.norm(cq - c1)); dt.append(np.linalg.norm(c1 - c0))
-        os_ = one_step_errors(model, train, phis)
-        still = np.mean([np.mean(np.sum((p.steps.object[1:] - p.steps.object[:-1]) ** 2, axis=2)) for p in train])
-        print(label, "TRAIN pushes", len(train), "disp %.1f mm centre err %.1f mm | turn corr %.2f turn err %.1f deg (|true| %.1f) | one-step MSE %.2f mm2 vs still %.2f" % (
-            np.mean(dt) * 1e3, np.mean(ec) * 1e3, np.corrcoef(at, ap)[0, 1], np.mean(np.abs(np.array(at) - ap)), np.mean(np.abs(at)), np.nanmean(os_) * 1e6, still * 1e6))
+    mean = np.asarray(model.config.material("box").mean_phi())
+    for split in ("train", "test"):
+        pushes = load_split([str(path)], cfg, split, {"box": box.steps.tool_travel})
+        for label, phis in (("true CoP", [unit_phi(model, p) for p in pushes]), ("w/o adaptation", [mean] * len(pushes))):
+            pred = rollout_pushes(model, pushes, phis)
+            true_turn, pred_turn, centre, moved = [], [], [], []
+            for p, q in zip(pushes, pred):
+                c0, a0 = pose(p.steps.object[0])
+                c1, a1 = pose(p.steps.object[-1])
+                cq, aq = pose(q[-1])
+                true_turn.append(np.degrees(np.angle(np.exp(1j * (a1 - a0)))))
+                pred_turn.append(np.degrees(np.angle(np.exp(1j * (aq - a0)))))
+                centre.append(np.linalg.norm(cq - c1))
+                moved.append(np.linalg.norm(c1 - c0))
+            one_step = np.nanmean(one_step_errors(model, pushes, phis))
+            still = np.mean([np.mean(np.sum(np.diff(p.steps.object, axis=0) ** 2, axis=2)) for p in pushes])
+            true_turn, pred_turn = np.array(true_turn), np.array(pred_turn)
+            print(f"{split:5s} {label:14s} {len(pushes):4d} pushes: moved {np.mean(moved) * 1e3:5.1f} mm, final centre "
+                  f"off by {np.mean(centre) * 1e3:5.1f} mm | turn corr {np.corrcoef(true_turn, pred_turn)[0, 1]:5.2f}, "
+                  f"error {np.mean(np.abs(true_turn - pred_turn)):4.1f} deg (true |turn| {np.mean(np.abs(true_turn)):4.1f}) | "
+                  f"one-step MSE {one_step * 1e6:6.1f} mm2 vs no motion {still * 1e6:6.1f}")
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     main()

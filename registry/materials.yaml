@@ -97,6 +97,7 @@ materials:
       pressure.
     simulator: pymunk_box
     rigid: true          # the model predicts its rigid motion only
+    point: [cop_x, cop_y]   # the CoP as a point on the box: the numbers alone do not say which end is corner 0
     tool: {kind: stick, radius: 0.01, particles: 1}
     particles:
       simulated: 77      # an 11 x 7 grid over the top face, the 4 top corners first (the spec's box rules)

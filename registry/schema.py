@@ -190,7 +190,7 @@ class Profile(_Frozen):
         return self.model_dump(mode="json", exclude={"training", "model"})
 
 
-MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid"}  # read by the model only; editing them never regenerates data
+MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid", "point"}  # read by the model only; editing them never regenerates data
 
 
 class Material(_Frozen):
@@ -208,6 +208,10 @@ class Material(_Frozen):
     estimation: Estimation = Field(default_factory=Estimation)
     rigid: bool = Field(False, description="the object moves as one rigid body (a box): the model predicts only "
                         "its rigid motion, a translation in the table plane and a turn")
+    point: tuple[Name, Name] | None = Field(None, description="two properties that name a point in box "
+                                            "coordinates (the spec: along corner 0 -> 1 and 1 -> 2, divided by "
+                                            "the sides): the model gives every particle its offset to that point, "
+                                            "found from the object's first 4 particles (its corners) at every step")
     profiles: dict[Name, Profile]
 
     @model_validator(mode="after")
@@ -221,6 +225,16 @@ class Material(_Frozen):
             if effect.absorbed_by is not None and effect.absorbed_by not in self.properties:
                 raise ValueError(f"effect {name!r}: absorbed_by {effect.absorbed_by!r} is not a property "
                                  f"(properties: {', '.join(self.properties)})")
+        if self.point is not None:
+            for name in self.point:
+                if name not in self.properties:
+                    raise ValueError(f"point: {name!r} is not a property (properties: {', '.join(self.properties)})")
+                if self.properties[name].sampling != "uniform":
+                    raise ValueError(f"point: {name!r} must be sampled uniform (a coordinate, not a log-scale quantity)")
+            if self.point[0] == self.point[1]:
+                raise ValueError(f"point: names {self.point[0]!r} twice; it needs one property per box axis")
+            if self.particles.recorded < 4:
+                raise ValueError(f"point: needs the 4 corners as the first particles, but {self.particles.recorded} are recorded")
         return self
 
     def simulation_view(self) -> dict:

@@ -36,6 +36,7 @@ class MaterialInfo:
     tool_travel: float
     phi_mean: tuple[float, ...] = ()  # normalized mean φ of the training objects: the "w/o adaptation" input
     rigid: bool = False  # the object moves as one rigid body: its steps are rigid motions only
+    point: tuple[int, int] | None = None  # properties (indices) naming a point in box coordinates (registry `point`)
 
     def mean_phi(self) -> tuple[float, ...]:
         return self.phi_mean or (0.5,) * len(self.properties)
@@ -46,7 +47,8 @@ class MaterialInfo:
         return cls(name=m.name, properties=tuple(m.properties), scales=scales,
                    object_radius=m.graph.object_radius, object_neighbours=m.graph.object_neighbours,
                    tool_radius=m.graph.tool_radius, tool_neighbours=m.graph.tool_neighbours,
-                   tool_travel=m.steps.tool_travel, rigid=m.rigid)
+                   tool_travel=m.steps.tool_travel, rigid=m.rigid,
+                   point=None if m.point is None else tuple(list(m.properties).index(n) for n in m.point))
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,9 @@ class ModelConfig:
     rigid_motion: bool = True  # each object's step is a planar rigid motion of the whole object (a translation
     # in the table plane and a turn about its centroid, from the graph's mean latent) plus a per-particle
     # deformation: a stiff rope moves almost rigidly (it also ranks estimated stiffness better, bench_estimate.py)
+    rigid_fit: bool = True  # a rigid material's step is the planar rigid motion that best fits (least squares)
+    # per-particle displacements, the graph head's motion included: each particle near the tool pushes, and the
+    # turn follows from where it sits on the object (from its mean latent alone the box learned no turn at all)
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)
 
@@ -100,10 +105,12 @@ class ModelConfig:
             m["properties"] = tuple(m["properties"])
             m["scales"] = tuple(PropertyScale(**s) for s in m["scales"])
             m["phi_mean"] = tuple(m.get("phi_mean", ()))
+            m["point"] = None if m.get("point") is None else tuple(m["point"])
             materials.append(MaterialInfo(**m))
         norm = Normalization(**data.pop("normalization"))
         data.setdefault("global_context", False)  # files written before the option existed
         data.setdefault("rigid_motion", False)
+        data.setdefault("rigid_fit", False)
         return cls(materials=tuple(materials), normalization=norm, **data)
 
 

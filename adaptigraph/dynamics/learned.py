@@ -104,7 +104,8 @@ class LearnedSimulator(nn.Module):
             raise ModelInputError(f"material(s) {rigid} move rigidly: the model needs rigid_motion (its rigid head)")
         self.network = GraphNetwork(self.node_features, self.edge_features, config.hidden,
                                     config.propagation_steps, config.mlp_layers, config.layer_norm,
-                                    config.global_context, 3 * config.rigid_motion)
+                                    config.global_context, 3 * config.rigid_motion,
+                                    3 * (config.rigid_fit and config.rigid_motion and any(self.rigid.values())))
 
     @property
     def device(self) -> torch.device:
@@ -115,8 +116,20 @@ class LearnedSimulator(nn.Module):
     @property
     def node_features(self) -> int:
         c = self.config
-        return (2 + len(c.materials) * c.use_material + len(c.property_slots) * c.use_properties
-                + 3 * (c.history - 1) + 3)
+        return (2 + len(c.materials) * c.use_material + len(self.scalar_slots) * c.use_properties
+                + 2 * len(self.point_materials) * c.use_properties + 3 * (c.history - 1) + 3)
+
+    @property
+    def scalar_slots(self) -> list[int]:
+        """Property slots fed to the nodes as numbers: all but those naming a point (fed as offsets to it,
+        since the bare coordinates depend on which corner a file lists first)."""
+        point = {f"{m.name}.{m.properties[i]}" for m in self.config.materials if m.point is not None for i in m.point}
+        return [i for i, slot in enumerate(self.config.property_slots) if slot not in point]
+
+    @property
+    def point_materials(self) -> list[str]:
+        """Materials whose properties name a point on the object (the box's CoP), in the model's order."""
+        return [m.name for m in self.config.materials if m.point is not None]
 
     def node_feature_names(self) -> list[str]:
         """What each column of the node features holds, in the order `features` builds them."""
@@ -125,7 +138,8 @@ class LearnedSimulator(nn.Module):
         if c.use_material:
             names += [f"material:{m.name}" for m in c.materials]
         if c.use_properties:
-            names += [f"property:{slot}" for slot in c.property_slots]
+            names += [f"property:{c.property_slots[i]}" for i in self.scalar_slots]
+            names += [f"point:{m}:{axis}" for m in self.point_materials for axis in "xy"]
         names += [f"velocity:{k}:{axis}" for k in range(c.history - 1) for axis in "xyz"]
         return names + [f"tool_move:{axis}" for axis in "xyz"]
 
@@ -189,12 +203,47 @@ class LearnedSimulator(nn.Module):
             onehot = torch.eye(len(names), device=device)[[names.index(m) for m in state.materials]]
             parts.append(onehot[graph_of])
         if c.use_properties:
-            parts.append(state.phi.to(pos.dtype)[graph_of] * is_object[:, None])
+            parts.append(state.phi.to(pos.dtype)[:, self.scalar_slots][graph_of] * is_object[:, None])
+            if self.point_materials:
+                parts.append(self.point_offsets(state))
         parts.append(vel.permute(1, 0, 2).reshape(len(is_object), -1))
         tool_move = torch.cat([torch.zeros(n_obj, 3, dtype=pos.dtype, device=device),
                                (tools_next - state.tools[-1]) / norm.tool])
         parts.append(tool_move)
         return torch.cat(parts, dim=1).float(), graph_of
+
+    def point_offsets(self, state: State) -> torch.Tensor:
+        """[V, 2 per point material]: for each object particle of such a material, the planar vector from it to
+        the point its properties name, in position units (zeros elsewhere, tools included).
+
+        The point is found from the object's first 4 particles, its corners (the spec's box rule): the
+        centre of the rectangle through them plus x times its side along corner 0 -> 1 plus y times its
+        side along 1 -> 2, (x, y) the two properties in registry units. Turning the box turns the vector
+        with it; the bare numbers would not say which end of the box is corner 0.
+        """
+        objects = state.objects[-1]
+        counts = torch.tensor(state.object_counts, device=objects.device)
+        graph_of = torch.repeat_interleave(torch.arange(len(counts), device=objects.device), counts)
+        starts = torch.cumsum(counts, 0) - counts
+        out = torch.zeros(objects.shape[0] + state.tools.shape[1], 2 * len(self.point_materials),
+                          dtype=objects.dtype, device=objects.device)
+        for column, name in enumerate(self.point_materials):
+            info = self.config.material(name)
+            mine = torch.tensor([m == name for m in state.materials], device=objects.device)
+            if not bool(mine.any()):
+                continue
+            if bool((counts[mine] < 4).any()):
+                raise ModelInputError(f"a {name} object needs its 4 corners as its first particles; one has "
+                                      f"{int(counts[mine].min())}")
+            corners = torch.stack([objects[(starts + k).clamp_max(len(objects) - 1), :2] for k in range(4)], dim=1)
+            along = (corners[:, 1] - corners[:, 0] + corners[:, 2] - corners[:, 3]) / 2  # [G, 2]
+            across = (corners[:, 3] - corners[:, 0] + corners[:, 2] - corners[:, 1]) / 2
+            x, y = (s.low + state.phi[:, self.slots[f"{name}.{info.properties[i]}"]].to(objects.dtype) * (s.high - s.low)
+                    for i, s in ((i, info.scales[i]) for i in info.point))
+            point = corners.mean(dim=1) + x[:, None] * along + y[:, None] * across  # [G, 2]
+            offset = (point[graph_of] - objects[:, :2]) / self.config.normalization.position
+            out[: len(objects), 2 * column:2 * column + 2] = offset * mine[graph_of][:, None]
+        return out
 
     def edge_inputs(self, state: State, tools_next: torch.Tensor, receivers, senders, tool_edge) -> torch.Tensor:
         """Relative positions and velocities along each edge, its kind, and (tool edges) the tool's next offset."""
@@ -226,14 +275,43 @@ class LearnedSimulator(nn.Module):
         need_graphs = self.config.global_context or self.config.rigid_motion
         out = self.network(nodes, edges, receivers, senders, graph_of if need_graphs else None, edge_latents=latents)
         if self.config.rigid_motion:
-            out, motion = out
+            out, motion, *peak = out
             objects = graph_of[: state.objects.shape[1]]
-            rigid = torch.tensor([self.rigid[m] for m in state.materials], device=out.device)[objects]
-            out = (out[: state.objects.shape[1]] * ~rigid[:, None]  # a rigid object does not deform
-                   + self.rigid_displacement(state, motion, objects, rigid))
+            rigid_graph = torch.tensor([self.rigid[m] for m in state.materials], device=out.device)
+            rigid = rigid_graph[objects]
+            if peak:  # a rigid object's motion is decoded from its peak latents too
+                motion = torch.where(rigid_graph[:, None], peak[0], motion)
+            if self.config.rigid_fit:
+                out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion, objects)
+                if bool(rigid.any()):
+                    out = torch.where(rigid[:, None], self.fitted_rigid(state, out, objects), out)
+            else:
+                out = (out[: state.objects.shape[1]] * ~rigid[:, None]  # a rigid object does not deform
+                       + self.rigid_displacement(state, motion, objects, rigid))
         else:
             out = out[: state.objects.shape[1]]
         return state.objects[-1] + out * self.config.normalization.velocity
+
+    def fitted_rigid(self, state: State, displacement: torch.Tensor, graph_of: torch.Tensor) -> torch.Tensor:
+        """[No, 3] displacement units: per graph, the planar rigid motion closest in least squares to the
+        particles' `displacement` [No, 3] (2-D Kabsch: the mean shift, and the turn about the centroid whose
+        angle is atan2 of the summed cross and dot products of arms before and after); no motion out of the
+        table plane. Exact: the object keeps every distance."""
+        objects = state.objects[-1]  # float64
+        d = displacement.to(objects.dtype) * self.config.normalization.velocity  # m
+        counts = torch.tensor(state.object_counts, dtype=objects.dtype, device=objects.device).clamp_min(1.0)
+        mean = lambda x: torch.zeros(len(counts), x.shape[1], dtype=x.dtype, device=x.device).index_add_(0, graph_of, x) / counts[:, None]  # noqa: E731
+        centroid, shift = mean(objects[:, :2]), mean(d[:, :2])
+        arm = objects[:, :2] - centroid[graph_of]
+        moved = arm + d[:, :2] - shift[graph_of]
+        cross = arm[:, 0] * moved[:, 1] - arm[:, 1] * moved[:, 0]
+        dot = (arm * moved).sum(dim=1)
+        sums = torch.zeros(len(counts), 2, dtype=objects.dtype, device=objects.device).index_add_(0, graph_of, torch.stack([cross, dot], 1))
+        angle = torch.atan2(sums[:, 0], sums[:, 1])[graph_of]
+        cos, sin = torch.cos(angle), torch.sin(angle)
+        turned = torch.stack([cos * arm[:, 0] - sin * arm[:, 1], sin * arm[:, 0] + cos * arm[:, 1]], dim=1)
+        planar = shift[graph_of] + turned - arm
+        return torch.cat([planar, torch.zeros_like(planar[:, :1])], dim=1) / self.config.normalization.velocity
 
     def rigid_displacement(self, state: State, motion: torch.Tensor, graph_of: torch.Tensor,
                            exact: torch.Tensor | None = None) -> torch.Tensor:

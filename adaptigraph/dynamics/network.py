@@ -82,7 +82,7 @@ class GraphNetwork(nn.Module):
     """
 
     def __init__(self, node_features: int, edge_features: int, hidden: int, steps: int, layers: int,
-                 layer_norm: bool, global_context: bool = False, graph_outputs: int = 0):
+                 layer_norm: bool, global_context: bool = False, graph_outputs: int = 0, peak_outputs: int = 0):
         super().__init__()
         self.node_encoder = mlp(node_features, hidden, hidden, layers, layer_norm)
         self.edge_encoder = mlp(edge_features, hidden, hidden, layers, layer_norm)
@@ -90,9 +90,13 @@ class GraphNetwork(nn.Module):
         self.decoder = mlp(hidden, hidden, 3, layers, layer_norm=False)
         # optional per-graph outputs decoded from the mean latent of each graph (e.g. a rigid motion)
         self.graph_decoder = mlp(hidden, hidden, graph_outputs, layers, layer_norm=False) if graph_outputs else None
+        # optional per-graph outputs from the mean and the elementwise maximum of each graph's latents: a few
+        # vertices (where the tool touches) can decide them, which a mean over all vertices dilutes
+        self.peak_decoder = mlp(2 * hidden, hidden, peak_outputs, layers, layer_norm=False) if peak_outputs else None
 
     def forward(self, nodes, edges, receivers, senders, graph_of=None, edge_latents=None):
-        """[V, 3] per vertex; with graph outputs, also [G, graph_outputs] per graph.
+        """[V, 3] per vertex; with graph outputs, also [G, graph_outputs] per graph (and with peak
+        outputs [G, peak_outputs] from the mean and maximum latents).
 
         `edge_latents` [E, hidden]: the edges already encoded (`edges` is then not used).
         """
@@ -106,4 +110,7 @@ class GraphNetwork(nn.Module):
         if self.graph_decoder is None:
             return self.decoder(v)
         pooled = torch.zeros(len(size), v.shape[1], dtype=v.dtype, device=v.device).index_add_(0, graph_of, v) / size[:, None]
-        return self.decoder(v), self.graph_decoder(pooled)
+        if self.peak_decoder is None:
+            return self.decoder(v), self.graph_decoder(pooled)
+        peak = torch.zeros_like(pooled).scatter_reduce_(0, graph_of[:, None].expand_as(v), v, reduce="amax", include_self=False)
+        return self.decoder(v), self.graph_decoder(pooled), self.peak_decoder(torch.cat([pooled, peak], dim=1))

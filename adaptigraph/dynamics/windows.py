@@ -106,11 +106,14 @@ class Windows:
               phi_override: dict[str, np.ndarray] | None = None, rigid_noise: float = 0.0):
         """State at each window's start, the tool's next `ahead` positions and the true objects.
 
-        `noise`: std (m) of a random walk added to each object particle's history (GNS): zero at the
-        oldest position, growing to `noise` at the newest, so velocities are perturbed as a rollout's
-        own errors perturb them. `rigid_noise`: likewise a random walk of each object as a whole (a
-        planar translation and a turn about its centroid, each of RMS displacement `rigid_noise` m at
-        the newest position); per-particle noise averages out over an object, a rollout's own errors
+        `noise`: std (m) of a random walk added to each particle's history of a deformable object (GNS):
+        zero at the oldest position, growing to `noise` at the newest, so velocities are perturbed as a
+        rollout's own errors perturb them. A rigid object's rollout keeps it rigid, so its errors are
+        rigid too: it gets a rigid walk of the same `noise` instead (a few mm of scatter per particle hid
+        where the tool touched a box, and the box learned no motion; the rigid walk also shows it states
+        where the tool has gone into it, as its own rollouts reach, and the true step out).
+        `rigid_noise`: a random walk of each deformable object as a whole (a planar translation and a
+        turn about its centroid, each of RMS displacement `rigid_noise` m at the newest position); per-particle noise averages out over an object, a rollout's own errors
         do not. Targets stay the true positions: the model learns to steer back.
 
         Returns:
@@ -131,28 +134,33 @@ class Windows:
             pushes.append(push)
         cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=1).astype(np.float64))  # noqa: E731
         objects = cat(objs)
+        if noise > 0:  # deformable objects only: a rigid one's rollout never deforms it, so it never sees such states
+            deformable = torch.from_numpy(np.concatenate([np.full(o.shape[1], not self.model.rigid[p.material])
+                                                          for o, p in zip(objs, pushes)])).to(objects.dtype)[:, None]
         if noise > 0 and h > 1:
             steps = noise / np.sqrt(h - 1) * torch.randn((h - 1, *objects.shape[1:]), generator=generator,
                                                          dtype=objects.dtype)
-            objects = objects + torch.cat([torch.zeros_like(objects[:1]), steps.cumsum(dim=0)])
+            objects = objects + torch.cat([torch.zeros_like(objects[:1]), steps.cumsum(dim=0)]) * deformable
         elif noise > 0:
-            objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype)
-        if rigid_noise > 0 and h > 1:
-            objects = rigid_walk(objects, [o.shape[1] for o in objs], rigid_noise, generator)
+            objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype) * deformable
+        walk = [noise if self.model.rigid[p.material] else rigid_noise for p in pushes]
+        if h > 1 and any(w > 0 for w in walk):
+            objects = rigid_walk(objects, [o.shape[1] for o in objs], walk, generator)
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
                       [p.material for p in pushes], torch.from_numpy(np.stack(phis)))
         return state, cat(futures), cat(targets)
 
 
-def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float,
+def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float | list[float],
                generator: torch.Generator | None = None) -> torch.Tensor:
     """Histories [h, No, 3] of objects (`counts` particles each) moved as rigid bodies along a random
     walk: each older-to-newer step adds a planar translation of std scale/(2√(h-1)) per axis and a
     turn about the object's centroid whose arc at the radius of gyration has std scale/√(2(h-1)), so
     the newest position is displaced by `scale` m RMS, half the variance from each; the oldest is
-    unchanged. Distances within an object are preserved exactly."""
+    unchanged. Distances within an object are preserved exactly. `scale`: one for all objects or one each."""
     h, graphs = objects.shape[0], len(counts)
-    per_step = torch.tensor([0.5, 0.5, 0.5 ** 0.5], dtype=objects.dtype) * scale / np.sqrt(h - 1)
+    scale = torch.as_tensor(np.broadcast_to(np.asarray(scale, np.float64), (graphs,)).copy(), dtype=objects.dtype)
+    per_step = torch.tensor([0.5, 0.5, 0.5 ** 0.5], dtype=objects.dtype) * scale[:, None] / np.sqrt(h - 1)  # [G, 3]
     draws = torch.randn((h - 1, graphs, 3), generator=generator, dtype=objects.dtype).cumsum(dim=0) * per_step
     draws = torch.cat([torch.zeros_like(draws[:1]), draws])  # [h, G, 3]: dx, dy and the turn's arc length
     graph_of = torch.repeat_interleave(torch.arange(graphs), torch.tensor(counts))
@@ -166,7 +174,7 @@ def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float,
     moved = objects.clone()
     moved[..., 0] = centroid[:, graph_of, 0] + cos * arm[..., 0] - sin * arm[..., 1] + draws[:, graph_of, 0]
     moved[..., 1] = centroid[:, graph_of, 1] + sin * arm[..., 0] + cos * arm[..., 1] + draws[:, graph_of, 1]
-    return moved
+    return torch.where((scale > 0)[graph_of][None, :, None], moved, objects)  # a scale of 0: untouched, bit for bit
 
 
 def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: list[str],

@@ -61,3 +61,120 @@ def test_model_files_written_before_the_flag_read_as_deformable():
     data = dataclasses.asdict(ModelConfig(materials=(ROPE,)))
     del data["materials"][0]["rigid"]
     assert ModelConfig.from_dict(data).materials[0].rigid is False
+
+
+def _box(yaw, start=0, long=0.2, short=0.1, centre=(0.05, -0.02)):
+    """[77, 3] a box's particles (corners first, counter-clockwise from corner `start`) at `yaw`."""
+    from sim.box import grid_points
+    local = grid_points() * [long, short]
+    order = list(np.roll(np.arange(4), -start)) + list(range(4, len(local)))
+    local = local[order]
+    c, s = np.cos(yaw), np.sin(yaw)
+    xy = local @ np.array([[c, s], [-s, c]]) + centre
+    return np.concatenate([xy, np.full((len(xy), 1), 0.05)], axis=1)
+
+
+def _point_state(model, box, unit_phi):
+    objects = torch.tensor(np.repeat(box[None], 3, axis=0))
+    tools = torch.tensor([[[0.0, -0.2, 0.05]]] * 3)
+    return State(objects, tools, [len(box)], [1], ["box"], torch.tensor(model.phi_slots("box", unit_phi)[None]))
+
+
+def test_the_cop_enters_as_each_particles_offset_to_it_found_from_the_corners():
+    """The registry's point (cop_x, cop_y) becomes, on every box particle, the vector to the CoP in the
+    world: centre + cop_x x (corner 0 -> 1 side) + cop_y x (corner 1 -> 2 side); it turns with the box."""
+    assert get_material("box").point == ("cop_x", "cop_y") and BOX.point == (0, 1)
+    model = LearnedSimulator(ModelConfig(materials=(BOX, ROPE), hidden=8, propagation_steps=1, mlp_layers=1))
+    names = model.node_feature_names()
+    cols = [names.index("point:box:x"), names.index("point:box:y")]
+    pos = model.config.normalization.position
+    for yaw in (0.0, 0.7, 2.5):
+        box = _box(yaw)
+        state = _point_state(model, box, [0.75, 0.25])  # unit phi over [-0.4, 0.4]: cop (0.2, -0.2)
+        nodes, _ = model.node_inputs(state, state.tools[-1])
+        u = np.array([np.cos(yaw), np.sin(yaw)])
+        n = np.array([-u[1], u[0]])
+        cop = np.array([0.05, -0.02]) + 0.2 * 0.2 * u - 0.2 * 0.1 * n
+        assert np.allclose(nodes[:77, cols].numpy(), (cop - box[:, :2]) / pos, atol=1e-4)
+        assert np.all(nodes[77:, cols].numpy() == 0)  # not on the tool
+
+
+def test_the_same_box_labelled_from_its_opposite_corner_is_predicted_the_same():
+    """Corner 0 at the other end and the CoP's coordinates negated name the same physical box: the
+    model's prediction must not change (the bare numbers alone would say the CoP moved)."""
+    torch.manual_seed(0)
+    model = LearnedSimulator(ModelConfig(materials=(BOX,), hidden=16, propagation_steps=2, mlp_layers=1)).eval()
+    a = _point_state(model, _box(0.4), [0.8, 0.3])
+    b = _point_state(model, _box(0.4, start=2), [0.2, 0.7])
+    other = _point_state(model, _box(0.4), [0.2, 0.7])
+    tools = a.tools[-1] + torch.tensor([[0.0, 0.01, 0.0]])
+    with torch.no_grad():
+        pa, pb, po = model.step(a, tools), model.step(b, tools), model.step(other, tools)
+    order = [2, 3, 0, 1] + list(range(4, 77))
+    motion = float((pa - a.objects[-1]).abs().max())
+    # the same up to float32 sums in another order (a regular grid's equidistant neighbours may tie)
+    assert float((pa[order] - pb).abs().max()) < 1e-2 * motion
+    assert float((pa - po).abs().max()) > 0.2 * motion  # a CoP elsewhere does change it
+
+
+def test_the_fitted_rigid_motion_is_the_least_squares_rigid_fit_of_the_particles_displacements():
+    """`fitted_rigid` returns an exact rigid motion unchanged, and otherwise the planar rigid motion
+    whose squared distance to the particles' displacements is least (checked against a brute-force
+    search over the angle, with the translation that is optimal for each)."""
+    model = LearnedSimulator(ModelConfig(materials=(BOX,), hidden=8, propagation_steps=1, mlp_layers=1))
+    vel = model.config.normalization.velocity
+    rng = np.random.default_rng(3)
+    box = _box(0.3)
+    state = _point_state(model, box, [0.5, 0.5])
+    graph_of = torch.zeros(77, dtype=torch.long)
+    x = box[:, :2]
+    c = x.mean(axis=0)
+    angle, shift = 0.05, np.array([0.004, -0.002])
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    exact = np.concatenate([(x - c) @ rot.T + c + shift - x, np.zeros((77, 1))], axis=1)
+    out = model.fitted_rigid(state, torch.tensor(exact / vel), graph_of).numpy() * vel
+    assert np.allclose(out, exact, atol=1e-12)
+    noisy = exact + np.concatenate([rng.normal(scale=0.003, size=(77, 2)), rng.normal(scale=0.01, size=(77, 1))], axis=1)
+    out = model.fitted_rigid(state, torch.tensor(noisy / vel), graph_of).numpy() * vel
+    assert np.all(out[:, 2] == 0)  # in the table plane
+
+    def cost(a):
+        r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        moved = (x - c) @ r.T + c
+        t = (x + noisy[:, :2] - moved).mean(axis=0)
+        return ((moved + t - x - noisy[:, :2]) ** 2).sum(), moved + t - x
+
+    angles = np.linspace(angle - 0.05, angle + 0.05, 20001)
+    best = angles[np.argmin([cost(a)[0] for a in angles])]
+    assert np.allclose(out[:, :2], cost(best)[1], atol=2e-6)  # the search's step: 5e-6 rad on arms <= 11 cm
+
+
+def test_input_noise_moves_a_box_as_a_whole_and_scatters_a_ropes_particles():
+    """The training noise on input histories: a rigid walk for a rigid object (its rollout keeps it
+    rigid), a per-particle walk for a deformable one; `noise` at the newest position (RMS displacement
+    of the box, std per axis of a rope's particle)."""
+    from adaptigraph.dynamics.steps import PushSteps
+    from adaptigraph.dynamics.windows import StepPush, Windows
+    model = LearnedSimulator(ModelConfig(materials=(BOX, ROPE), hidden=8, propagation_steps=1, mlp_layers=1))
+    rng = np.random.default_rng(0)
+    frames = np.repeat(_box(0.2)[None], 6, axis=0) + np.linspace(0, 0.01, 6)[:, None, None] * [1, 0, 0]
+    tool = np.repeat([[[0.0, -0.2, 0.05]]], 6, axis=0)
+    rope = np.concatenate([np.linspace(-0.12, 0.12, 30)[:, None], rng.normal(scale=0.01, size=(30, 1)),
+                           np.full((30, 1), 0.005)], axis=1)
+    box_push = StepPush("b", 0, "box", PushSteps(frames, tool, True), {"cop_x": 0.1, "cop_y": -0.2})
+    rope_push = StepPush("r", 0, "rope", PushSteps(np.repeat(rope[None], 6, axis=0), tool, True), {"stiffness": 1e-4})
+    windows = Windows([box_push, rope_push] * 200, model, ahead=1)
+    chosen = [w for w in range(len(windows)) if windows.index[w][1] == 3]
+    clean, _, _ = windows.batch(chosen)
+    noisy, _, _ = windows.batch(chosen, noise=2e-3, generator=torch.Generator().manual_seed(0))
+    delta = (noisy.objects - clean.objects).numpy()
+    starts = np.concatenate([[0], np.cumsum(clean.object_counts)])
+    box_rms, rope_rms = [], []
+    for g, m in enumerate(clean.materials):
+        block = slice(starts[g], starts[g + 1])
+        a, b = clean.objects[-1, block].numpy(), noisy.objects[-1, block].numpy()
+        kept = np.allclose(np.linalg.norm(a[:, None] - a[None], axis=2), np.linalg.norm(b[:, None] - b[None], axis=2), atol=1e-12)
+        assert kept == (m == "box")
+        (box_rms if m == "box" else rope_rms).append((delta[-1, block, :2] ** 2).sum(axis=1).mean())
+    assert np.sqrt(np.mean(box_rms)) == pytest.approx(2e-3, rel=0.1)
+    assert np.sqrt(np.mean(rope_rms)) == pytest.approx(2e-3 * np.sqrt(2), rel=0.1)  # `noise` per axis, x and y

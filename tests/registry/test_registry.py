@@ -58,6 +58,8 @@ def test_sampling_follows_the_declared_law():
     (lambda m: m["particles"].update(recorded=500), "exceeds simulated"),
     (lambda m: m["effects"]["mass"].update(absorbed_by="length"), "absorbed_by 'length' is not a property"),
     (lambda m: m["effects"]["mass"].update(invisible=True), "invisible or absorbed by a property, not both"),
+    (lambda m: m.update(point=["length", "stiffness"]), "point: 'length' is not a property"),
+    (lambda m: m.update(point=["stiffness", "stiffness"]), "must be sampled uniform"),
 ])
 def test_invalid_registry_gives_one_line_naming_file_and_key(tmp_path, edit, message):
     path = write_registry(tmp_path, edit)
