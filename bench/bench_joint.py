@@ -11,7 +11,8 @@ material's table and the targets:
 - rope: the joint model within 5% of *Ours* trained on rope alone.
 
 The box's CoP estimation from the same run's model: `bench_estimate.py --model FILE --material box`.
-No box setting was tuned on any data seed; rope's recipe was tuned on data seed 0: report another.
+The box model's design was chosen on data seed 424242 (bench_box_fit.py), rope's recipe on data seed 0:
+report another.
 """
 
 from __future__ import annotations
