@@ -22,9 +22,9 @@ import torch
 
 def pose(x: np.ndarray) -> tuple[np.ndarray, float]:
     """Centre and yaw of a box frame (corners first, the spec's box rule)."""
-    c = x[:4, :2].mean(axis=0)
-    u = x[1, :2] - x[0, :2]
-    return c, float(np.arctan2(u[1], u[0]))
+    from adaptigraph.episodes.boxes import box_axes
+    centre, along, _ = box_axes(x[:4, :2])
+    return centre, float(np.arctan2(along[1], along[0]))
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from adaptigraph.episodes.boxes import box_axes
 from registry import Material
 from sim.pymunk_stick import MM, KinematicStick
 
@@ -45,9 +46,7 @@ def rectangle_pose(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     """The rectangle through [T, 4, 2] corners (counter-clockwise): centre [T, 2] (their mean), unit
     direction [T, 2] of its first side (the mean of sides 0->1 and 3->2), and its sides [T] along and
     across (their mean lengths)."""
-    centre = corners.mean(axis=1)
-    along = (corners[:, 1] - corners[:, 0] + corners[:, 2] - corners[:, 3]) / 2
-    across = (corners[:, 3] - corners[:, 0] + corners[:, 2] - corners[:, 1]) / 2
+    centre, along, across = box_axes(corners)
     length = np.linalg.norm(along, axis=1)
     u = along / np.maximum(length, 1e-12)[:, None]
     width = -across[:, 0] * u[:, 1] + across[:, 1] * u[:, 0]

@@ -15,6 +15,7 @@ from torch import nn
 from adaptigraph.dynamics.config import ModelConfig, ModelInputError
 from adaptigraph.dynamics.graph import Edges, GraphParams, build_edges, offsets, tile
 from adaptigraph.dynamics.network import GraphNetwork
+from adaptigraph.episodes.boxes import box_point
 from registry.schema import from_unit, to_unit
 
 
@@ -216,9 +217,8 @@ class LearnedSimulator(nn.Module):
         """[V, 2 per point material]: for each object particle of such a material, the planar vector from it to
         the point its properties name, in position units (zeros elsewhere, tools included).
 
-        The point is found from the object's first 4 particles, its corners (the spec's box rule): the
-        centre of the rectangle through them plus x times its side along corner 0 -> 1 plus y times its
-        side along 1 -> 2, (x, y) the two properties in registry units. Turning the box turns the vector
+        The point is found from the object's first 4 particles, its corners (the spec's box rule,
+        `box_point`), at box coordinates (x, y), the two properties in registry units. Turning the box turns the vector
         with it; the bare numbers would not say which end of the box is corner 0.
         """
         objects = state.objects[-1]
@@ -236,11 +236,9 @@ class LearnedSimulator(nn.Module):
                 raise ModelInputError(f"a {name} object needs its 4 corners as its first particles; one has "
                                       f"{int(counts[mine].min())}")
             corners = torch.stack([objects[(starts + k).clamp_max(len(objects) - 1), :2] for k in range(4)], dim=1)
-            along = (corners[:, 1] - corners[:, 0] + corners[:, 2] - corners[:, 3]) / 2  # [G, 2]
-            across = (corners[:, 3] - corners[:, 0] + corners[:, 2] - corners[:, 1]) / 2
-            x, y = (s.low + state.phi[:, self.slots[f"{name}.{info.properties[i]}"]].to(objects.dtype) * (s.high - s.low)
-                    for i, s in ((i, info.scales[i]) for i in info.point))
-            point = corners.mean(dim=1) + x[:, None] * along + y[:, None] * across  # [G, 2]
+            x, y = (from_unit(state.phi[:, self.slots[f"{name}.{info.properties[i]}"]].to(objects.dtype),
+                              info.scales[i].low, info.scales[i].high, info.scales[i].log) for i in info.point)
+            point = box_point(corners, x, y)  # [G, 2]
             offset = (point[graph_of] - objects[:, :2]) / self.config.normalization.position
             out[: len(objects), 2 * column:2 * column + 2] = offset * mine[graph_of][:, None]
         return out

@@ -113,8 +113,8 @@ class Windows:
         where the tool touched a box, and the box learned no motion; the rigid walk also shows it states
         where the tool has gone into it, as its own rollouts reach, and the true step out).
         `rigid_noise`: a random walk of each deformable object as a whole (a planar translation and a
-        turn about its centroid, each of RMS displacement `rigid_noise` m at the newest position); per-particle noise averages out over an object, a rollout's own errors
-        do not. Targets stay the true positions: the model learns to steer back.
+        turn about its centroid, each of RMS displacement `rigid_noise` m at the newest position);
+        per-particle noise averages out over an object, a rollout's own errors do not. Targets stay the true positions: the model learns to steer back.
 
         Returns:
             state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors); K is the longest
