@@ -1,10 +1,14 @@
 """Test session set-up: an isolated project folder, so tests never touch a user's data or Prefect home."""
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 
 os.environ["ADAPTIGRAPH_HOME"] = tempfile.mkdtemp(prefix="adaptigraph-test-home-")
+# registered before Prefect or MLflow is imported, so it runs after their own exit handlers
+atexit.register(shutil.rmtree, os.environ["ADAPTIGRAPH_HOME"], ignore_errors=True)
 os.environ.pop("PREFECT_API_URL", None)
 for _key in ("PREFECT_HOME", "PREFECT_LOCAL_STORAGE_PATH", "MLFLOW_TRACKING_URI", "ADAPTIGRAPH_REGISTRY"):
     os.environ.pop(_key, None)

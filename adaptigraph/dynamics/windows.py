@@ -112,9 +112,14 @@ class Windows:
         rigid too: it gets a rigid walk of the same `noise` instead (a few mm of scatter per particle hid
         where the tool touched a box, and the box learned no motion; the rigid walk also shows it states
         where the tool has gone into it, as its own rollouts reach, and the true step out).
+        A rigid object's targets are moved with its newest input position (GNS's adjusted target): its
+        shape says nothing about where the walk put it, so a target that undid the walk asked for a
+        correction no input reveals (the walk is as large as a box's step); the moved target asks for the
+        true step from where the object is, and corrects only the walk's perturbed velocity.
         `rigid_noise`: a random walk of each deformable object as a whole (a planar translation and a
         turn about its centroid, each of RMS displacement `rigid_noise` m at the newest position);
-        per-particle noise averages out over an object, a rollout's own errors do not. Targets stay the true positions: the model learns to steer back.
+        per-particle noise averages out over an object, a rollout's own errors do not. A deformable
+        object's targets stay the true positions: its shape shows the noise, and it learns to steer back.
 
         Returns:
             state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors); K is the longest
@@ -144,20 +149,28 @@ class Windows:
         elif noise > 0:
             objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype) * deformable
         walk = [noise if self.model.rigid[p.material] else rigid_noise for p in pushes]
+        targets = cat(targets)
         if h > 1 and any(w > 0 for w in walk):
-            objects = rigid_walk(objects, [o.shape[1] for o in objs], walk, generator)
+            rigid = [self.model.rigid[p.material] for p in pushes]
+            objects, targets = rigid_walk(objects, [o.shape[1] for o in objs], walk, generator,
+                                          carry=targets, carried=rigid)
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
                       [p.material for p in pushes], torch.from_numpy(np.stack(phis)))
-        return state, cat(futures), cat(targets)
+        return state, cat(futures), targets
 
 
 def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float | list[float],
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, carry: torch.Tensor | None = None,
+               carried: list[bool] | None = None):
     """Histories [h, No, 3] of objects (`counts` particles each) moved as rigid bodies along a random
     walk: each older-to-newer step adds a planar translation of std scale/(2√(h-1)) per axis and a
     turn about the object's centroid whose arc at the radius of gyration has std scale/√(2(h-1)), so
     the newest position is displaced by `scale` m RMS, half the variance from each; the oldest is
-    unchanged. Distances within an object are preserved exactly. `scale`: one for all objects or one each."""
+    unchanged. Distances within an object are preserved exactly. `scale`: one for all objects or one each.
+
+    `carry` [K, No, 3] (e.g. the targets): also returned, each object in `carried` (all by default)
+    moved by the same rigid motion as its newest position (the turn about that position's centroid,
+    then the shift); returns (moved histories, moved carry) when given."""
     h, graphs = objects.shape[0], len(counts)
     scale = torch.as_tensor(np.broadcast_to(np.asarray(scale, np.float64), (graphs,)).copy(), dtype=objects.dtype)
     per_step = torch.tensor([0.5, 0.5, 0.5 ** 0.5], dtype=objects.dtype) * scale[:, None] / np.sqrt(h - 1)  # [G, 3]
@@ -174,7 +187,17 @@ def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float | list[flo
     moved = objects.clone()
     moved[..., 0] = centroid[:, graph_of, 0] + cos * arm[..., 0] - sin * arm[..., 1] + draws[:, graph_of, 0]
     moved[..., 1] = centroid[:, graph_of, 1] + sin * arm[..., 0] + cos * arm[..., 1] + draws[:, graph_of, 1]
-    return torch.where((scale > 0)[graph_of][None, :, None], moved, objects)  # a scale of 0: untouched, bit for bit
+    walked = (scale > 0)[graph_of][None, :, None]
+    moved = torch.where(walked, moved, objects)  # a scale of 0: untouched, bit for bit
+    if carry is None:
+        return moved
+    arm = carry - centroid[-1, graph_of]
+    cos, sin = angle[-1].cos(), angle[-1].sin()
+    shifted = carry.clone()
+    shifted[..., 0] = centroid[-1, graph_of, 0] + cos * arm[..., 0] - sin * arm[..., 1] + draws[-1, graph_of, 0]
+    shifted[..., 1] = centroid[-1, graph_of, 1] + sin * arm[..., 0] + cos * arm[..., 1] + draws[-1, graph_of, 1]
+    chosen = walked if carried is None else walked & torch.tensor(carried)[graph_of][None, :, None]
+    return moved, torch.where(chosen, shifted, carry)
 
 
 def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: list[str],

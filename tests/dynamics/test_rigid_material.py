@@ -178,3 +178,41 @@ def test_input_noise_moves_a_box_as_a_whole_and_scatters_a_ropes_particles():
         (box_rms if m == "box" else rope_rms).append((delta[-1, block, :2] ** 2).sum(axis=1).mean())
     assert np.sqrt(np.mean(box_rms)) == pytest.approx(2e-3, rel=0.1)
     assert np.sqrt(np.mean(rope_rms)) == pytest.approx(2e-3 * np.sqrt(2), rel=0.1)  # `noise` per axis, x and y
+
+
+def test_a_boxs_targets_move_with_its_noisy_input_and_a_ropes_stay_true():
+    """GNS's adjusted target for a rigid object: the walk's newest rigid motion also moves the box's
+    targets, so (newest input, target) is the true pair moved as one rigid body and the model is asked
+    for the true step from where the box is; a rope's targets stay the true positions."""
+    from adaptigraph.dynamics.steps import PushSteps
+    from adaptigraph.dynamics.windows import StepPush, Windows
+    model = LearnedSimulator(ModelConfig(materials=(BOX, ROPE), hidden=8, propagation_steps=1, mlp_layers=1))
+    frames = np.repeat(_box(0.2)[None], 6, axis=0) + np.linspace(0, 0.03, 6)[:, None, None] * [1, 0.5, 0]
+    tool = np.repeat([[[0.0, -0.2, 0.05]]], 6, axis=0)
+    rope = np.concatenate([np.linspace(-0.12, 0.12, 30)[:, None], np.zeros((30, 1)), np.full((30, 1), 0.005)], axis=1)
+    rope_frames = np.repeat(rope[None], 6, axis=0) + np.linspace(0, 0.02, 6)[:, None, None] * [0, 1, 0]
+    box_push = StepPush("b", 0, "box", PushSteps(frames, tool, True), {"cop_x": 0.1, "cop_y": -0.2})
+    rope_push = StepPush("r", 0, "rope", PushSteps(rope_frames, tool, True), {"stiffness": 1e-4})
+    windows = Windows([box_push, rope_push] * 20, model, ahead=2)
+    chosen = [w for w in range(len(windows)) if windows.index[w][1] == 2]
+    clean, _, true = windows.batch(chosen)
+    noisy, _, moved = windows.batch(chosen, noise=5e-3, generator=torch.Generator().manual_seed(1))
+    starts = np.concatenate([[0], np.cumsum(clean.object_counts)])
+    boxes = 0
+    for g, m in enumerate(clean.materials):
+        block = slice(starts[g], starts[g + 1])
+        before = torch.cat([clean.objects[-1, block], *true[:, block]])[:, :2].numpy()
+        after = torch.cat([noisy.objects[-1, block], *moved[:, block]])[:, :2].numpy()
+        if m == "rope":
+            assert torch.equal(moved[:, block], true[:, block])
+            continue
+        boxes += 1
+        assert np.abs(after - before).max() > 1e-3  # the walk moved it
+        # one rigid motion maps the true (input, targets) onto the noisy ones: the 2-D Kabsch residual is 0
+        a, b = before - before.mean(axis=0), after - after.mean(axis=0)
+        u, _, vt = np.linalg.svd(a.T @ b)
+        rot = (u @ vt).T
+        assert np.allclose(a @ rot.T, b, atol=1e-12)
+        assert np.linalg.det(rot) == pytest.approx(1.0)
+        assert torch.equal(moved[:, block, 2], true[:, block, 2])
+    assert boxes == 20
