@@ -173,6 +173,14 @@ class Graph(_Frozen):
 class Estimation(_Frozen):
     cost: Literal["chamfer", "corner_mse"] = Field(
         "chamfer", description="distance of predicted to observed outcomes (corner_mse for boxes' corners)")
+    horizon: int | None = Field(None, ge=1, description="model steps predicted from each observed step "
+                                "(default: adaptigraph.estimation.objective.HORIZON)")
+    stride: int = Field(1, ge=1, description="observed steps between the starts of the objective's windows "
+                        "(1: every step; more: fewer windows, a cheaper objective)")
+
+    def objective(self) -> dict:
+        """Keyword arguments of adaptigraph.estimation.objective.Objective."""
+        return {"cost": self.cost, "stride": self.stride, **({"horizon": self.horizon} if self.horizon else {})}
 
 
 class Profile(_Frozen):

@@ -58,18 +58,48 @@ def simulation_policy(roots: tuple[str, ...] = ("sim.dataset",), parameter: str 
     return CacheKeyFnPolicy(cache_key_fn=lambda _ctx, params: simulation_digest(params[parameter], roots))
 
 
-def material_declarations(names) -> str:
+def material_declarations(names, exclude: tuple[str, ...] = (), only: tuple[str, ...] | None = None) -> str:
     """sha256 over the registry's declarations of the materials `names` (the registry in effect now:
-    $ADAPTIGRAPH_REGISTRY or the packaged one); other materials' entries do not enter it."""
+    $ADAPTIGRAPH_REGISTRY or the packaged one), less the sections in `exclude` or of those in `only`;
+    other materials' entries do not enter it."""
     from registry import get_material
 
     digest = hashlib.sha256()
     for name in sorted(set(names)):
-        digest.update(get_material(name).model_dump_json().encode())
+        digest.update(get_material(name).model_dump_json(include=set(only) if only else None,
+                                                         exclude=set(exclude) or None).encode())
     return digest.hexdigest()
 
 
 def datasets_materials_policy(parameter: str = "datasets") -> CachePolicy:
-    """A key part over the registry declarations of the materials of the data sets in `parameter`."""
+    """A key part over the registry declarations of the materials of the data sets in `parameter`, less
+    their `estimation` section (how φ is searched for does not change the model)."""
     return CacheKeyFnPolicy(cache_key_fn=lambda _ctx, params: material_declarations(
-        d["material"] for d in params[parameter]))
+        (d["material"] for d in params[parameter]), exclude=("estimation",)))
+
+
+def file_material_policy(*parameters: str) -> CachePolicy:
+    """A key part over the `estimation` declaration (the objective) of the material of each episode file
+    in `parameters` ({path, ...} references; its `material` when it names one, else the file's own):
+    what an estimate depends on beyond the file, the model and the search settings."""
+
+    def material_of(ref: dict) -> str:
+        if ref.get("material"):
+            return ref["material"]
+        from adaptigraph.episodes import EpisodeReader
+
+        try:
+            with EpisodeReader(ref["path"]) as reader:
+                return reader.material
+        except Exception:  # noqa: BLE001 - the task itself reports an unreadable file, in one line
+            return "(unreadable)"
+
+    def key(_ctx, params) -> str:
+        names = [material_of(params[p]) for p in parameters]
+        known = [n for n in names if n != "(unreadable)"]
+        try:
+            return material_declarations(known, only=("estimation",)) + str(len(names) - len(known))
+        except Exception:  # noqa: BLE001 - a material the registry lacks: the task says so
+            return "(undeclared)"
+
+    return CacheKeyFnPolicy(cache_key_fn=key)

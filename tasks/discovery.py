@@ -15,7 +15,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from adaptigraph.hashing import file_sha256, value_sha256
-from tasks.caching import code_digest, code_policy, simulation_digest, simulation_policy
+from tasks.caching import code_digest, code_policy, file_material_policy, simulation_digest, simulation_policy
 from tasks.tracking import (
     flat,
     log_json,
@@ -64,7 +64,8 @@ def _test_objects(dataset: dict, train_config: dict, count: int) -> list[str]:
     return splits(dataset["path"], train_config_from(train_config))["test"][:count]
 
 
-@task(name="null_comparison", cache_policy=code_policy(*COMPARE_CODE), persist_result=True, result_serializer="json")
+@task(name="null_comparison", cache_policy=code_policy(*COMPARE_CODE) + file_material_policy("dataset"),
+      persist_result=True, result_serializer="json")
 def null_comparison(model_uri: str, model_sha256: str, dataset: dict, train_config: dict, count: int,
                     pushes: int, search: dict) -> dict:
     """The model compared with its own in-distribution test objects, by the same procedure: the null."""
@@ -75,9 +76,10 @@ def null_comparison(model_uri: str, model_sha256: str, dataset: dict, train_conf
 
     model, _ = load_model(resolve_model(model_uri))
     material, episodes = _episodes(dataset["path"], set(_test_objects(dataset, train_config, count)))
-    comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
-                                  get_material(material).estimation.cost)
-    key = value_sha256([model_sha256, dataset["sha256"], count, pushes, search, code_digest(*COMPARE_CODE)])[:16]
+    comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search))
+    objective = get_material(material).estimation.objective()
+    key = value_sha256([model_sha256, dataset["sha256"], count, pushes, search, objective,
+                        code_digest(*COMPARE_CODE)])[:16]
     path = results_file(f"null-comparison-{key}.npz")
     save_comparison(comparison, path)
     return {"path": str(path), "sha256": file_sha256(path), "summary": comparison.summary(None)}
@@ -88,8 +90,8 @@ CORRESPONDENCE_NOTE = ("These measurements have no particle correspondence: roll
                        "particle, so the atlas's biases are approximate.")
 
 
-@task(name="compare_measurements", cache_policy=code_policy(*COMPARE_CODE, ignore=("parent_run_id", "tracking")),
-      persist_result=True, result_serializer="json")
+@task(name="compare_measurements", cache_policy=code_policy(*COMPARE_CODE, ignore=("parent_run_id", "tracking"))
+      + file_material_policy("measurements"), persist_result=True, result_serializer="json")
 def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, null: dict, pushes: int,
                          search: dict, parent_run_id: str | None = None, tracking: dict | None = None,
                          known: dict[str, float] | None = None) -> dict:
@@ -110,8 +112,7 @@ def compare_measurements(model_uri: str, model_sha256: str, measurements: dict, 
     material, episodes = _episodes(measurements["path"])
     model.config.material(material)  # another material than the model knows: a clear error
     _check_tool(get_material(material), episodes, measurements["path"])
-    comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search),
-                                  get_material(material).estimation.cost, known=known)
+    comparison = compare_episodes(model, episodes, material, pushes, SearchConfig(**search), known=known)
     null_comparison_ = load_comparison(null["path"])
     groups = atlas(comparison.residuals, null_comparison_.residuals)
     notes = [] if comparison.correspondence else [CORRESPONDENCE_NOTE]

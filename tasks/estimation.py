@@ -12,7 +12,7 @@ from prefect import task
 
 from adaptigraph.hashing import value_sha256
 from adaptigraph.settings import project_home
-from tasks.caching import code_digest, code_policy
+from tasks.caching import code_digest, code_policy, file_material_policy
 from tasks import figures  # the module, not its lock: tasks are pickled for Dask workers
 from tasks.progress import stage_logger
 from tasks.tracking import (
@@ -45,11 +45,12 @@ def _log_episode(adaptation, names: list[str], parent: str, experiment: str) -> 
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "estimate.png")
             with figures.DRAWING:
-                plot_estimate(e, names, path, adaptation.truth_normalized)
+                plot_estimate(e, names, path, adaptation.truth_normalized, adaptation.cost)
             mlflow.log_artifact(path)
 
 
-@task(name="estimate_properties", cache_policy=code_policy(*ESTIMATION_CODE, ignore=("tracking",)),
+@task(name="estimate_properties",
+      cache_policy=code_policy(*ESTIMATION_CODE, ignore=("tracking",)) + file_material_policy("measurements"),
       persist_result=True, result_serializer="json")
 def estimate_properties(model_uri: str, model_sha256: str, measurements: dict, pushes: int | None,
                         search_config: dict, tracking: dict | None = None) -> dict:
@@ -71,18 +72,20 @@ def estimate_properties(model_uri: str, model_sha256: str, measurements: dict, p
                              tags={**parent, "stage": "estimate"}) as run:
         material = reader.material
         names = list(model.config.material(material).properties)
-        cost = get_material(material).estimation.cost
+        objective = get_material(material).estimation.objective()
         mlflow.log_params({"model": model_uri, "measurements": measurements["path"], "pushes": str(pushes),
-                           "measurements.sha256": measurements["sha256"], **flat("search", search_config)})
+                           "measurements.sha256": measurements["sha256"], **flat("search", search_config),
+                           **flat("objective", objective)})
         total = len(reader.names)
         for k, episode in enumerate(reader):
-            adaptation = adapt(model, episode, material, pushes, config, cost)
+            adaptation = adapt(model, episode, material, pushes, config, objective)
             estimates[episode.name] = adaptation.as_dict()
             _log_episode(adaptation, names, run.info.run_id, experiment)
             logger.info("estimate: object %d/%d (%s): %s in %.1f s", k + 1, total, episode.name,
                         ", ".join(f"{n} {v:.3g}" for n, v in adaptation.properties.items()), adaptation.estimate.seconds)
         log_json(estimates, "estimates.json")
-    key = value_sha256([model_uri, model_sha256, measurements, pushes, search_config, code_digest(*ESTIMATION_CODE)])
+    key = value_sha256([model_uri, model_sha256, measurements, pushes, search_config, objective,
+                        code_digest(*ESTIMATION_CODE)])
     out = write_json(estimates, results_file(f"estimates-{key[:16]}.json"))
     return {"run_id": run.info.run_id, "results": str(out), "estimates": estimates}
 

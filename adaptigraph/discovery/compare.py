@@ -137,15 +137,18 @@ def one_step_residuals(model: LearnedSimulator, pushes: list[StepPush], phis: di
 
 
 def compare_episodes(model: LearnedSimulator, episodes: list[Episode], material: str, estimate_pushes: int,
-                     search: SearchConfig, cost: str = "chamfer", known: dict[str, float] | None = None) -> Comparison:
+                     search: SearchConfig, objective: dict | None = None,
+                     known: dict[str, float] | None = None) -> Comparison:
     """Adapt φ on each episode's first `estimate_pushes` pushes and predict every push with it.
+
+    `objective`: the estimation objective's settings (`adapt`'s; by default the registry's).
 
     `known`: properties held at given values (registry units) rather than estimated per object.
     """
     info = model.config.material(material)
     estimates, step_pushes, phis, roles, actions = {}, [], {}, [], []
     for episode in episodes:
-        adaptation = adapt(model, episode, material, estimate_pushes, search, cost, known=known)
+        adaptation = adapt(model, episode, material, estimate_pushes, search, objective, known=known)
         estimates[episode.name] = adaptation.as_dict()
         phis[episode.name] = adaptation.estimate.phi
         for k, steps in enumerate(cut_episode(episode, info.tool_travel)):

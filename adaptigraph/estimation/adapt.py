@@ -15,6 +15,7 @@ from adaptigraph.dynamics.learned import (
 from adaptigraph.episodes import Episode
 from adaptigraph.estimation.objective import Objective, Observations, observations
 from adaptigraph.estimation.search import Estimate, SearchConfig, search
+from registry import get_material
 
 
 @dataclass
@@ -28,6 +29,7 @@ class Adaptation:
     # evaluation's rollout metric, whatever outcome the search fits)
     error_after: float  # ... with the estimated φ
     checked_on: str  # "held-out pushes" or "estimation pushes" (when the episode has no others)
+    cost: str = "chamfer"  # the distance the costs are in: chamfer (m) or corner_mse (m²)
 
     def as_dict(self) -> dict:
         e = self.estimate
@@ -67,8 +69,11 @@ def _with_known(per_push, dims: int, known: dict[int, float]):
 
 
 def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int | None, config: SearchConfig,
-          cost: str = "chamfer", storage: str | None = None, known: dict[str, float] | None = None) -> Adaptation:
+          objective: dict | None = None, storage: str | None = None, known: dict[str, float] | None = None) -> Adaptation:
     """Estimate φ on the first `pushes` pushes (all when None); errors before/after on the rest.
+
+    `objective`: keyword arguments of `Objective` (cost, horizon, stride); by default the registry's
+    `estimation` declaration of the material.
 
     `known` holds properties whose values are known (registry units), e.g. a property of the rig shared
     by every object, fitted once on all of them: they are held there and only the others are searched.
@@ -79,8 +84,8 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
     rest = episode.pushes[len(fit.pushes):]
     check = Observations(episode.name, material, tuple(observations(
         model, Episode(episode.name, episode.tool, episode.tool_radius, rest), material).pushes)) if rest else fit
-    objective = Objective(model, fit, cost)
-    per_push, full, free = _with_known(objective.per_push, len(info.properties), fixed)
+    settings = get_material(material).estimation.objective() if objective is None else dict(objective)
+    per_push, full, free = _with_known(Objective(model, fit, **settings).per_push, len(info.properties), fixed)
     if free:
         estimate = search(per_push, [info.properties[i] for i in free], config, storage=storage,
                           study_name=f"{episode.name}" if storage else None)
@@ -95,11 +100,12 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
     estimate.trials = [(full(np.asarray(x))[0].tolist(), c) for x, c in estimate.trials]
     if estimate.grid is not None:
         estimate.grid = full(estimate.grid)
-    checker = Objective(model, check, cost, outcome="final")  # the evaluation's rollout metric
+    checker = Objective(model, check, settings.get("cost", "chamfer"), outcome="final")  # the evaluation's rollout metric
     before, after = checker(np.array([info.mean_phi(), estimate.phi]))
     values = denormalize_phi(info.scales, estimate.phi)
     truth = ({k: episode.properties[k] for k in info.properties}
              if episode.properties and set(info.properties) <= set(episode.properties) else None)
     unit_truth = normalize_phi(info.scales, [truth[k] for k in info.properties]) if truth else None
     return Adaptation(episode.name, dict(zip(info.properties, map(float, values))), estimate, truth, unit_truth,
-                      float(before), float(after), "held-out pushes" if rest else "estimation pushes")
+                      float(before), float(after), "held-out pushes" if rest else "estimation pushes",
+                      settings.get("cost", "chamfer"))

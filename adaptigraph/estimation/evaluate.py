@@ -13,13 +13,13 @@ from adaptigraph.estimation.search import SearchConfig
 
 
 def adapt_file(model: LearnedSimulator, path: str, names: set[str] | None, pushes: int | None,
-               config: SearchConfig, cost: str = "chamfer") -> list[Adaptation]:
-    """Adapt to each (named) episode of a file, streaming it."""
+               config: SearchConfig, objective: dict | None = None) -> list[Adaptation]:
+    """Adapt to each (named) episode of a file, streaming it (`objective`: as `adapt`'s)."""
     out = []
     with EpisodeReader(path) as reader:
         for episode in reader:
             if names is None or episode.name in names:
-                out.append(adapt(model, episode, reader.material, pushes, config, cost))
+                out.append(adapt(model, episode, reader.material, pushes, config, objective))
     return out
 
 

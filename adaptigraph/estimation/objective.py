@@ -52,8 +52,8 @@ class Objective:
 
     The distance is Chamfer (m) for point sets, or the MSE of corresponding points (m²) when the
     registry asks for it (e.g. box corners) and the data have correspondence. The outcome of a push is
-    - `steps` (the default): from every observed step of the push, the next `horizon` steps predicted
-      from the observed history and compared with what was observed, averaged;
+    - `steps` (the default): from every `stride`-th observed step of the push, the next `horizon` steps
+      predicted from the observed history and compared with what was observed, averaged;
     - `trajectory`: the whole push rolled out from its start, the distance averaged over its steps;
     - `final`: the whole push rolled out, only its final state compared (the paper's).
     A long rollout's accumulated error hides the physics the property changes; short horizons keep
@@ -62,33 +62,40 @@ class Objective:
     """
 
     def __init__(self, model: LearnedSimulator, obs: Observations, cost: str = "chamfer", outcome: str = "steps",
-                 horizon: int = HORIZON):
+                 horizon: int = HORIZON, stride: int = 1):
         if cost not in ("chamfer", "corner_mse"):
             raise ModelInputError(f"unknown estimation cost {cost!r} (chamfer | corner_mse)")
         if outcome not in OUTCOMES:
             raise ModelInputError(f"unknown push outcome {outcome!r} ({' | '.join(OUTCOMES)})")
+        if int(stride) != stride or stride < 1:
+            raise ModelInputError(f"estimation stride {stride!r}: must be a whole number of steps >= 1")
         if cost == "corner_mse" and not all(p.correspondence for p in obs.pushes):
             raise ModelInputError("corner_mse needs particle correspondence; these observations have none")
         self.model, self.obs, self.cost, self.outcome = model, obs, cost, outcome
         self.horizon = max(1, min(horizon, min(p.steps for p in obs.pushes)))
+        self.stride = int(stride)
         # pushes of different lengths roll out together: tool paths are padded to one length (a batch
         # needs one tensor) and each push leaves the batch at its own last step
         longest = max(p.steps for p in obs.pushes)
         self.padded = [PushSteps(p.object, np.concatenate([p.tool, np.repeat(p.tool[-1:], longest - p.steps, 0)]),
                                  p.correspondence) for p in obs.pushes]
-        windows = sum(p.steps - self.horizon + 1 for p in obs.pushes) if outcome == "steps" else len(obs.pushes)
+        windows = (sum(len(self._starts(p)) for p in obs.pushes) if outcome == "steps" else len(obs.pushes))
         # vertices one candidate adds to a batched rollout
         self.vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in obs.pushes) / len(obs.pushes) * windows
         self.evaluations = 0
         if outcome == "steps":
             self._windows()
 
+    def _starts(self, push: PushSteps) -> range:
+        """The observed steps a push's windows start from: every `stride`-th, from its first."""
+        return range(0, push.steps - self.horizon + 1, self.stride)
+
     def _windows(self) -> None:
         """Every (push, start step) window of one candidate, push by push: its observed start, the tool's
         next `horizon` steps, what was observed there, and its first step's edges. Each candidate's copy
         differs only in φ, so the first step's edges and edge latents are built once, here."""
         k = self.horizon
-        self.starts = [(j, t) for j, p in enumerate(self.obs.pushes) for t in range(p.steps - k + 1)]
+        self.starts = [(j, t) for j, p in enumerate(self.obs.pushes) for t in self._starts(p)]
         pushes = [self.obs.pushes[j] for j, _ in self.starts]
         unit = np.zeros(len(self.model.config.material(self.obs.material).properties))
         self.state, self.tools = start_state(self.model, pushes, [self.obs.material] * len(pushes), [unit] * len(pushes),
@@ -137,7 +144,7 @@ class Objective:
         pred = pred.reshape(k, nb, -1, 3)
         out, at = np.zeros((nb, len(self.obs.pushes))), 0
         for j, p in enumerate(self.obs.pushes):  # windows come push by push within each candidate's copy
-            nt, n = p.steps - k + 1, p.object.shape[1]
+            nt, n = len(self._starts(p)), p.object.shape[1]
             truth = self.truth[:, None, at:at + nt * n].reshape(k, 1, nt, n, 3).expand(k, nb, nt, n, 3)
             d = self.distance(pred[:, :, at:at + nt * n].reshape(k, nb, nt, n, 3), truth)
             out[:, j] = d.mean(dim=(0, 2)).numpy()

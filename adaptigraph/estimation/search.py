@@ -1,7 +1,8 @@
 """Property search with Optuna over the extended normalized domain, in batches of candidates.
 
-GP-based Bayesian optimization for one property, CMA-ES for several; each batch of trials is
-asked together, evaluated in one batched model rollout, and told together.
+A regular grid first (the belief's, so the error landscape costs no extra evaluations), then GP-based
+Bayesian optimization for one or two properties, CMA-ES for more; each batch of trials is asked
+together, evaluated in one batched model rollout, and told together.
 """
 
 from __future__ import annotations
@@ -27,10 +28,14 @@ class SearchConfig:
     # grid itself, so its evaluations serve both the search and the belief. On a CPU one batched rollout of
     # the grid costs less than the GP's asks (~65 ms each), so most of the budget goes to the grid
     extension: float = 0.2  # search [-e, 1 + e] in normalized units: objects beyond the training range
-    sampler: str = "auto"  # auto (GP for 1-D, CMA-ES otherwise) | gp | cmaes | tpe | random
+    sampler: str = "auto"  # auto (GP for one or two properties, CMA-ES beyond) | gp | cmaes | tpe | random.
+    # Two: after the 6 x 6 grid the GP's 14 trials land within 0.01 of a smooth bowl's minimum, CMA-ES's
+    # within 0.01-0.09 (14 trials are two of its generations); the GP's asks cost ~50 ms each (measured)
     seed: int = 0
     temperature: float = 0.05  # τ of the belief π(φ) ∝ E_push[exp(-cost / (τ · min cost))]
-    grid: int = 40  # belief grid points per dimension (1-D; 15 per dimension beyond): 0.036 apart
+    grid: int = 40  # belief grid points for one property: 0.036 apart
+    grid_many: int = 6  # ... per dimension for several (6 x 6 for two, 0.28 apart): the startup itself when it
+    # fits, so the belief and the landscape cost no evaluations beyond the trials (a 15 x 15 grid was 225 more)
 
 
 @dataclass
@@ -47,13 +52,14 @@ class Estimate:
     seconds: float = 0.0
 
 
-def make_sampler(config: SearchConfig, dims: int):
+def make_sampler(config: SearchConfig, dims: int, startup: int | None = None):
+    """`startup`: trials before the GP models the costs (default config.startup; the grid's size)."""
     import optuna
 
-    kind = config.sampler if config.sampler != "auto" else ("gp" if dims == 1 else "cmaes")
+    kind = config.sampler if config.sampler != "auto" else ("gp" if dims <= 2 else "cmaes")
     if kind == "gp":
-        return optuna.samplers.GPSampler(seed=config.seed, n_startup_trials=config.startup,
-                                         deterministic_objective=True)
+        return optuna.samplers.GPSampler(seed=config.seed, deterministic_objective=True,
+                                         n_startup_trials=config.startup if startup is None else startup)
     if kind == "cmaes":
         return optuna.samplers.CmaEsSampler(sigma0=0.2, seed=config.seed, n_startup_trials=0,
                                             warn_independent_sampling=False)
@@ -64,15 +70,19 @@ def make_sampler(config: SearchConfig, dims: int):
     raise ValueError(f"unknown sampler {config.sampler!r} (auto | gp | cmaes | tpe | random)")
 
 
+def grid_points(dims: int, config: SearchConfig) -> np.ndarray:
+    """[G, dims] the regular belief grid over the searched domain, first dimension slowest."""
+    axis = np.linspace(-config.extension, 1 + config.extension, config.grid if dims == 1 else config.grid_many)
+    return np.stack(np.meshgrid(*[axis] * dims, indexing="ij"), axis=-1).reshape(-1, dims)
+
+
 def belief(per_push: Callable[[np.ndarray], np.ndarray], dims: int, config: SearchConfig):
     """Mean and std of π(φ) ∝ mean_push exp(-c_push(φ) / (τ c*)) on a grid over the searched domain.
 
     Costs are scaled by the best grid cost c*, so τ is relative and the belief's width does not
     depend on the object's size or the unit of the cost.
     """
-    n = config.grid if dims == 1 else 15
-    axis = np.linspace(-config.extension, 1 + config.extension, n)
-    grid = np.stack(np.meshgrid(*[axis] * dims, indexing="ij"), axis=-1).reshape(-1, dims)
+    grid = grid_points(dims, config)
     costs = per_push(grid)  # [G, J]
     scale = max(costs.mean(axis=1).min(), 1e-12) * config.temperature
     weights = np.exp(-(costs - costs.min()) / scale).mean(axis=1)
@@ -101,15 +111,23 @@ def _search(per_push, names, config, storage, study_name, started) -> Estimate:
     import optuna
 
     low, high = -config.extension, 1.0 + config.extension
-    sampler = make_sampler(config, len(names))
+    dims, enqueued = len(names), 0
+    many = grid_points(dims, config) if dims > 1 else None
+    gridded = dims > 1 and config.startup and len(many) <= min(config.startup, config.trials)
+    sampler = make_sampler(config, dims, len(many) if gridded else None)
     batch = config.gp_batch if isinstance(sampler, optuna.samplers.GPSampler) else config.batch
     study = optuna.create_study(direction="minimize", sampler=sampler, storage=storage,
                                 study_name=study_name, load_if_exists=False)
-    if len(names) == 1 and config.startup:  # a regular grid covers one property better than random draws
+    if dims == 1 and config.startup:  # a regular grid covers one property better than random draws
         for value in np.linspace(low, high, min(config.startup, config.trials)):
             study.enqueue_trial({names[0]: float(value)})
-    elif config.startup and 3 ** len(names) <= min(config.startup, config.trials):  # corners, edges and centre
-        for point in np.stack(np.meshgrid(*[[0.0, 0.5, 1.0]] * len(names), indexing="ij"), -1).reshape(-1, len(names)):
+            enqueued += 1
+    elif gridded:  # several properties: the belief grid first (it is the landscape's heat map), then the sampler
+        for point in many:
+            study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
+            enqueued += 1
+    elif config.startup and 3 ** dims <= min(config.startup, config.trials):  # corners, edges and centre
+        for point in np.stack(np.meshgrid(*[[0.0, 0.5, 1.0]] * dims, indexing="ij"), -1).reshape(-1, dims):
             study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
     trials: list[tuple[list[float], float]] = []
     seen: dict[tuple, np.ndarray] = {}  # per-push costs of every evaluated candidate: the belief grid reuses them
@@ -123,8 +141,8 @@ def _search(per_push, names, config, storage, study_name, started) -> Estimate:
         return np.stack([seen[k] for k in keys])
 
     while len(trials) < config.trials:
-        # for one property the first batch is the whole startup grid: one batched rollout evaluates it
-        size = config.startup if not trials and len(names) == 1 and config.startup else batch
+        # the first batch is the whole startup grid: one batched rollout evaluates it
+        size = enqueued if not trials and enqueued else batch
         asked = [study.ask() for _ in range(min(size, config.trials - len(trials)))]
         candidates = np.array([[t.suggest_float(n, low, high) for n in names] for t in asked])
         costs = remembered(candidates).mean(axis=1)

@@ -61,23 +61,26 @@ def test_pushes_of_different_lengths_cost_what_each_push_alone_costs(model, outc
     assert len({p.steps for p in obs.pushes}) == 3
 
 
-def test_the_steps_outcome_averages_short_rollouts_from_every_observed_step(model):
-    """Each push costs the mean, over its start steps t, of the distance after each of the next `horizon`
-    steps predicted from the observed history at t: the same as one window rolled out alone."""
+@pytest.mark.parametrize("stride", [1, 2])
+def test_the_steps_outcome_averages_short_rollouts_from_every_observed_step(model, stride):
+    """Each push costs the mean, over its start steps t (every `stride`-th from the first), of the distance
+    after each of the next `horizon` steps predicted from the observed history at t: the same as one
+    window rolled out alone."""
     from adaptigraph.dynamics.learned import State
     from adaptigraph.dynamics.windows import history
     from adaptigraph.metrics import chamfer
 
     ep = episode_from([synthetic_push(1, steps=3), synthetic_push(2, steps=5)])
     obs = observations(model, ep, "rope")
-    objective = Objective(model, obs, outcome="steps", horizon=2)
+    objective = Objective(model, obs, outcome="steps", horizon=2, stride=stride)
     candidates = np.array([[0.1], [0.8]])
     costs = objective.per_push(candidates)
+    assert [t for _, t in objective.starts] == ([0, 1] + [0, 1, 2, 3] if stride == 1 else [0] + [0, 2])
     h = model.config.history
     for b, unit_phi in enumerate(candidates):
         for j, push in enumerate(obs.pushes):
             per_window = []
-            for t in range(push.steps - 1):
+            for t in range(0, push.steps - 1, stride):
                 state = State(torch.from_numpy(history(push.object, t, h)), torch.from_numpy(history(push.tool, t, h)),
                               [push.object.shape[1]], [push.tool.shape[1]], ["rope"],
                               torch.from_numpy(model.phi_slots("rope", unit_phi)[None]))
@@ -110,6 +113,8 @@ def test_an_unknown_outcome_is_rejected(model):
     obs = observations(model, episode_from([synthetic_push(0)]), "rope")
     with pytest.raises(ModelInputError, match="unknown push outcome 'middle'"):
         Objective(model, obs, outcome="middle")
+    with pytest.raises(ModelInputError, match="estimation stride 0: must be a whole number of steps >= 1"):
+        Objective(model, obs, stride=0)
 
 
 def test_first_k_pushes_are_used_and_the_rest_checks(model):

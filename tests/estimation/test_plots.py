@@ -17,5 +17,5 @@ def test_the_figure_draws_the_trajectory_and_the_landscape_for_one_or_two_proper
     best = grid[np.argmin(costs)]
     estimate = Estimate(best, float(costs.min()), best, np.full(dims, 0.05), False, False, trials, grid, costs)
     path = tmp_path / "estimate.png"
-    plot_estimate(estimate, ["cop_x", "cop_y"][:dims], str(path), truth)
+    plot_estimate(estimate, ["cop_x", "cop_y"][:dims], str(path), truth, "corner_mse" if dims == 2 else "chamfer")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000

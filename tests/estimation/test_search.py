@@ -34,10 +34,23 @@ def test_gp_search_finds_a_1d_minimum_in_batches():
     assert not est.outside_training_range and not est.at_domain_edge
 
 
-def test_cmaes_search_finds_a_2d_minimum():
-    est = search(Bowl([0.7, 0.2]), ["a", "b"], SearchConfig(trials=60, batch=10, seed=0))
-    assert np.linalg.norm(est.phi - [0.7, 0.2]) < 0.1
-    assert est.grid.shape == (225, 2)
+def test_a_2d_search_is_its_belief_grid_then_the_gp():
+    """Two properties: the 6 x 6 belief grid in one batch (it is the heat map), then GP trials one at a
+    time close in on a minimum between grid points; the belief costs nothing more."""
+    bowl = Bowl([0.63, 0.21])
+    est = search(bowl, ["a", "b"], SearchConfig(trials=50, batch=10, seed=0))
+    assert bowl.batches == [36] + [1] * 14 and len(est.trials) == 50
+    assert est.grid.shape == (36, 2) and np.allclose(np.unique(est.grid[:, 0]), np.linspace(-0.2, 1.2, 6))
+    grid_best = np.linalg.norm(est.grid[np.argmin(est.grid_costs)] - [0.63, 0.21])
+    assert np.linalg.norm(est.phi - [0.63, 0.21]) < min(0.02, grid_best / 5)
+    assert np.linalg.norm(est.mean - [0.63, 0.21]) < 0.15
+
+
+def test_three_properties_search_with_cmaes_from_corners_edges_and_centre():
+    bowl = Bowl([0.6, 0.3, 0.5])
+    est = search(bowl, ["a", "b", "c"], SearchConfig(trials=120, batch=10, seed=0))
+    assert bowl.batches[:12] == [10] * 12 and est.grid.shape == (216, 3)  # corners, edges, centre first: 27
+    assert np.linalg.norm(est.phi - [0.6, 0.3, 0.5]) < 0.15
 
 
 def test_beyond_the_training_range_is_flagged_and_the_domain_edge_too():

@@ -60,6 +60,7 @@ def test_sampling_follows_the_declared_law():
     (lambda m: m["effects"]["mass"].update(invisible=True), "invisible or absorbed by a property, not both"),
     (lambda m: m.update(point=["length", "stiffness"]), "point: 'length' is not a property"),
     (lambda m: m.update(point=["stiffness", "stiffness"]), "must be sampled uniform"),
+    (lambda m: m.update(estimation={"cost": "chamfer", "stride": 0}), "estimation.stride"),
 ])
 def test_invalid_registry_gives_one_line_naming_file_and_key(tmp_path, edit, message):
     path = write_registry(tmp_path, edit)
@@ -67,6 +68,12 @@ def test_invalid_registry_gives_one_line_naming_file_and_key(tmp_path, edit, mes
         load_registry(path)
     text = str(err.value)
     assert "\n" not in text and str(path) in text and message in text
+
+
+def test_the_estimation_declaration_gives_the_objectives_settings():
+    assert get_material("rope").estimation.objective() == {"cost": "chamfer", "stride": 1}  # horizon: the objective's
+    box = get_material("box").estimation
+    assert box.objective() == {"cost": "corner_mse", "stride": box.stride, **({"horizon": box.horizon} if box.horizon else {})}
 
 
 def test_adding_an_effect_as_property_is_a_registry_edit(tmp_path):

@@ -45,3 +45,25 @@ def test_a_second_estimate_is_a_cache_hit_and_aliases_are_pinned(model_and_measu
     again = estimate(model=f"models:/{name}@newest", measurements=str(measured), pushes=1, trials=6)
     assert first["model_uri"].startswith(f"models:/{name}/")
     assert again["run_id"] == first["run_id"]  # cached: no new MLflow run
+
+
+def test_the_registrys_estimation_section_keys_the_estimate_and_not_the_model(model_and_measurements, tmp_path,
+                                                                               monkeypatch):
+    """How φ is searched for is the registry's `estimation` section: a change there re-runs the estimate
+    (with the new objective) while the model, which it does not touch, stays a cache hit."""
+    import yaml
+
+    from registry import DEFAULT_PATH
+
+    ref, measured = model_and_measurements
+    first = estimate(model=ref["model_uri"], measurements=str(measured), pushes=1, trials=6)
+    data = yaml.safe_load(DEFAULT_PATH.read_text())
+    data["materials"]["rope"]["estimation"] = {"cost": "chamfer", "stride": 2}
+    registry = tmp_path / "materials.yaml"
+    registry.write_text(yaml.safe_dump(data, sort_keys=False))
+    monkeypatch.setenv("ADAPTIGRAPH_REGISTRY", str(registry))
+    assert train(material="rope", profile="tiny", seed=5, progress=False)["cache_hit"] is True
+    strided = estimate(model=ref["model_uri"], measurements=str(measured), pushes=1, trials=6)
+    assert strided["run_id"] != first["run_id"] and strided["results"] != first["results"]
+    assert mlflow.get_run(strided["run_id"]).data.params["objective.stride"] == "2"
+    assert mlflow.get_run(first["run_id"]).data.params["objective.stride"] == "1"
