@@ -179,6 +179,10 @@ materials:
       tool_neighbours: 10
     estimation:
       cost: corner_mse         # correspondence: the corners are the same points in every frame
+      horizon: 1               # one model step from every third observed step: 77 points a step make a
+      stride: 3                # box 2.6 times a rope; on 20 boxes of data seed 424242 (3 pushes) horizon/stride
+      # 1/3 erred 0.27 (mean |CoP error|) in 1.1 s, 2/3 0.27 in 1.8 s, 1/1 0.32 in 2.5 s, 1/2 0.33, 2/4 0.33,
+      # 3/6 0.40 (bench/README.md, "The box's centre of pressure")
     profiles:
       tiny: {description: "tests: seconds", episodes: 4, pushes: 2,
              training: {epochs: 1, batch_size: 8}, model: {hidden: 16, propagation_steps: 1, mlp_layers: 1}}

@@ -70,10 +70,13 @@ def test_invalid_registry_gives_one_line_naming_file_and_key(tmp_path, edit, mes
     assert "\n" not in text and str(path) in text and message in text
 
 
-def test_the_estimation_declaration_gives_the_objectives_settings():
+def test_the_estimation_declaration_gives_the_objectives_settings(tmp_path):
     assert get_material("rope").estimation.objective() == {"cost": "chamfer", "stride": 1}  # horizon: the objective's
-    box = get_material("box").estimation
-    assert box.objective() == {"cost": "corner_mse", "stride": box.stride, **({"horizon": box.horizon} if box.horizon else {})}
+
+    def declare(m):
+        m["estimation"] = {"cost": "corner_mse", "horizon": 1, "stride": 3}
+    rope = load_registry(write_registry(tmp_path, declare)).materials["rope"]
+    assert rope.estimation.objective() == {"cost": "corner_mse", "stride": 3, "horizon": 1}
 
 
 def test_adding_an_effect_as_property_is_a_registry_edit(tmp_path):
