@@ -8,6 +8,7 @@ together, evaluated in one batched model rollout, and told together.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -58,11 +59,12 @@ def make_sampler(config: SearchConfig, dims: int, startup: int | None = None):
 
     kind = config.sampler if config.sampler != "auto" else ("gp" if dims <= 2 else "cmaes")
     if kind == "gp":
-        return optuna.samplers.GPSampler(seed=config.seed, deterministic_objective=True,
-                                         n_startup_trials=config.startup if startup is None else startup)
-    if kind == "cmaes":
-        return optuna.samplers.CmaEsSampler(sigma0=0.2, seed=config.seed, n_startup_trials=0,
-                                            warn_independent_sampling=False)
+        with warnings.catch_warnings():  # deterministic_objective is experimental in Optuna 5: said once, here
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.GPSampler(seed=config.seed, deterministic_objective=True,
+                                             n_startup_trials=config.startup if startup is None else startup)
+    if kind == "cmaes":  # its initial step: Optuna's default, a sixth of the domain (sigma0 is deprecated)
+        return optuna.samplers.CmaEsSampler(seed=config.seed, n_startup_trials=0, warn_independent_sampling=False)
     if kind == "tpe":
         return optuna.samplers.TPESampler(seed=config.seed, n_startup_trials=config.startup)
     if kind == "random":
