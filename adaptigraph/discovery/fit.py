@@ -18,7 +18,7 @@ PROPERTY_HALVINGS = 4  # after the grid, each object's property value is refined
 REFIT_HALVINGS = 3  # a refit from a nearby φ: steps of 1, 1/2 and 1/4 of a grid step either side
 REFIT_POLISH = 1  # then a step of 1/8 towards the better neighbour: a rope's replay cost is a narrow notch in
 # its stiffness, finer than the quarter step (bench_discovery.py)
-JOINT_GRID = 100  # properties whose product grid has at most this many points are searched on it jointly
+JOINT_GRID = 100  # several properties whose product grid has at most this many points are searched on it jointly
 BRACKET_MOVES = 6  # times a candidate's bracket may move towards a better end, one new value a move: a large
 # effect can lie several grid steps from the coarse best (bench_discovery.py)
 VALUE_HALVINGS = 2  # then the value is refined by 1/2 and 1/4 of the grid step (one side each): the cost can be
@@ -72,7 +72,7 @@ class PhysicsFit:
         self.owner = errors.episode_of()
         self.objects = len(errors.episodes)
         self.say = say or (lambda _msg: None)
-        self.joint = len(grid) ** len(self.props) <= JOINT_GRID  # the product grid is searched
+        self.joint = 1 < len(self.props) and len(grid) ** len(self.props) <= JOINT_GRID  # the product grid is searched
 
     def params(self, phi_unit: np.ndarray, effects: dict[str, float] | None = None) -> dict[str, float]:
         """The simulator's parameters of one object: normalized φ in registry units (within bounds) and `effects`."""
@@ -133,18 +133,20 @@ class PhysicsFit:
         """[E, P] φ per object on the grid, then refined, with `effects`; and per property the replays of
         its grid through each object's grid best (for the signatures).
 
-        Properties whose product grid has at most `JOINT_GRID` points (one; a box's 2-D CoP) start from
-        its best point; more, one after the other, the others held (a box's CoP searched so stopped in
-        another valley of the coupled landscape: 6.1 mm in-sample on 6 boxes, 0.2 at the truth)."""
+        Several properties whose product grid has at most `JOINT_GRID` points (a box's 2-D CoP) start
+        from its best point; one property, or more, from each one's grid in turn, the others held (a
+        box's CoP searched so stopped in another valley of the coupled landscape: 6.1 mm in-sample on 6
+        boxes, 0.2 at the truth)."""
         phi, replays, n = start.copy(), [], len(self.grid)
-        if self.joint and len(self.props) > 1:
-            cells = list(np.ndindex(*[n] * len(self.props)))
+        if self.joint:
+            shape = (n,) * len(self.props)
+            cells = list(np.ndindex(*shape))
             finals, errors_grid = self.run([[self.params(self.grid[list(c)], effects)] * self.objects for c in cells])
             costs = np.array([self.per_object(err) for err in errors_grid])  # [cells, E]
             at, best = [cells[i] for i in np.argmin(costs, axis=0)], costs.min(axis=0)
             phi = self.grid[np.array(at)]
             for d in range(len(self.props)):  # each axis through each object's best, from the same replays
-                line = [[cells.index(tuple(g if j == d else at[e][j] for j in range(len(at[e])))) for e in self.owner]
+                line = [[np.ravel_multi_index(at[e][:d] + (g,) + at[e][d + 1:], shape) for e in self.owner]
                         for g in range(n)]
                 replays.append([[finals[s][i] for i, s in enumerate(row)] for row in line])
         else:

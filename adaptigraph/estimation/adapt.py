@@ -85,6 +85,7 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
     check = Observations(episode.name, material, tuple(observations(
         model, Episode(episode.name, episode.tool, episode.tool_radius, rest), material).pushes)) if rest else fit
     settings = get_material(material).estimation.objective() if objective is None else dict(objective)
+    cost = settings.get("cost", "chamfer")
     per_push, full, free = _with_known(Objective(model, fit, **settings).per_push, len(info.properties), fixed)
     if free:
         estimate = search(per_push, [info.properties[i] for i in free], config, storage=storage,
@@ -100,12 +101,11 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
     estimate.trials = [(full(np.asarray(x))[0].tolist(), c) for x, c in estimate.trials]
     if estimate.grid is not None:
         estimate.grid = full(estimate.grid)
-    checker = Objective(model, check, settings.get("cost", "chamfer"), outcome="final")  # the evaluation's rollout metric
+    checker = Objective(model, check, cost, outcome="final")  # the evaluation's rollout metric
     before, after = checker(np.array([info.mean_phi(), estimate.phi]))
     values = denormalize_phi(info.scales, estimate.phi)
     truth = ({k: episode.properties[k] for k in info.properties}
              if episode.properties and set(info.properties) <= set(episode.properties) else None)
     unit_truth = normalize_phi(info.scales, [truth[k] for k in info.properties]) if truth else None
     return Adaptation(episode.name, dict(zip(info.properties, map(float, values))), estimate, truth, unit_truth,
-                      float(before), float(after), "held-out pushes" if rest else "estimation pushes",
-                      settings.get("cost", "chamfer"))
+                      float(before), float(after), "held-out pushes" if rest else "estimation pushes", cost)

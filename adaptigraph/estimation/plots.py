@@ -47,8 +47,7 @@ def plot_estimate(estimate: Estimate, names: list[str], path: str, truth: np.nda
                              extent=[grid[:, 0].min() - half, grid[:, 0].max() + half,
                                      grid[:, 1].min() - half, grid[:, 1].max() + half])
         fig.colorbar(image, ax=right, label=f"mean cost ({unit})")
-        tried = np.array([t[0] for t in estimate.trials])
-        right.scatter(tried[:, 0], tried[:, 1], s=6, c="w", edgecolors="k", linewidths=0.3, label="trials")
+        right.scatter(x[:, 0], x[:, 1], s=6, c="w", edgecolors="k", linewidths=0.3, label="trials")
         right.plot(*estimate.phi[:2], "k+", ms=10, label="estimate")
         if truth is not None:
             right.plot(*truth[:2], "x", color="tab:red", ms=8, label="true")

@@ -113,24 +113,23 @@ def _search(per_push, names, config, storage, study_name, started) -> Estimate:
     import optuna
 
     low, high = -config.extension, 1.0 + config.extension
-    dims, enqueued = len(names), 0
+    dims = len(names)
     many = grid_points(dims, config) if dims > 1 else None
     gridded = dims > 1 and config.startup and len(many) <= min(config.startup, config.trials)
     sampler = make_sampler(config, dims, len(many) if gridded else None)
     batch = config.gp_batch if isinstance(sampler, optuna.samplers.GPSampler) else config.batch
     study = optuna.create_study(direction="minimize", sampler=sampler, storage=storage,
                                 study_name=study_name, load_if_exists=False)
+    first, points = batch, np.zeros((0, dims))  # the first batch's size and the points enqueued
     if dims == 1 and config.startup:  # a regular grid covers one property better than random draws
-        for value in np.linspace(low, high, min(config.startup, config.trials)):
-            study.enqueue_trial({names[0]: float(value)})
-            enqueued += 1
+        points = np.linspace(low, high, min(config.startup, config.trials))[:, None]
+        first = len(points)
     elif gridded:  # several properties: the belief grid first (it is the landscape's heat map), then the sampler
-        for point in many:
-            study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
-            enqueued += 1
+        points, first = many, len(many)
     elif config.startup and 3 ** dims <= min(config.startup, config.trials):  # corners, edges and centre
-        for point in np.stack(np.meshgrid(*[[0.0, 0.5, 1.0]] * dims, indexing="ij"), -1).reshape(-1, dims):
-            study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
+        points = np.stack(np.meshgrid(*[[0.0, 0.5, 1.0]] * dims, indexing="ij"), -1).reshape(-1, dims)
+    for point in points:
+        study.enqueue_trial({n: float(v) for n, v in zip(names, point)})
     trials: list[tuple[list[float], float]] = []
     seen: dict[tuple, np.ndarray] = {}  # per-push costs of every evaluated candidate: the belief grid reuses them
 
@@ -144,7 +143,7 @@ def _search(per_push, names, config, storage, study_name, started) -> Estimate:
 
     while len(trials) < config.trials:
         # the first batch is the whole startup grid: one batched rollout evaluates it
-        size = enqueued if not trials and enqueued else batch
+        size = first if not trials else batch
         asked = [study.ask() for _ in range(min(size, config.trials - len(trials)))]
         candidates = np.array([[t.suggest_float(n, low, high) for n in names] for t in asked])
         costs = remembered(candidates).mean(axis=1)
