@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 
+from adaptigraph import interruption
 from adaptigraph.settings import check_servers, configure_environment
 from cli.parser import build_parser
 from cli.values import UsageError
@@ -40,7 +41,8 @@ def _known_errors() -> tuple[type[BaseException], ...]:
 
 GRACE = float(os.environ.get("ADAPTIGRAPH_KILL_GRACE", "30"))  # s after Ctrl-C or kill before worker threads
 # (a training, say) are cut off
-_RESULT = {"fd": None, "lock": threading.Lock(), "interrupted": False}  # where --json writes its object, once
+# fd: where --json writes its object, once; interrupted: a SIGTERM or SIGINT arrived; unwinding: our handler raised
+_RESULT = {"fd": None, "lock": threading.Lock(), "interrupted": False, "unwinding": False}
 
 
 def _emit(payload: dict) -> None:
@@ -64,9 +66,10 @@ def _terminate(signum, frame):
 
     Nothing is lost by the hard exit: every file is written atomically and training checkpoints each epoch.
     """
-    if _RESULT["interrupted"]:  # Prefect re-sends SIGTERM to us after its own handler: unwind only once
+    interruption.request()
+    if _RESULT["unwinding"]:  # Prefect re-sends SIGTERM to us after its own handler: unwind only once
         return
-    _RESULT["interrupted"] = True
+    _RESULT["interrupted"] = _RESULT["unwinding"] = True
     _arm_hard_exit(128 + signum)
     raise KeyboardInterrupt
 
@@ -103,7 +106,8 @@ def _watch_signals() -> None:
         while data := reader.recv(64):
             for signum in data:
                 if signum in (signal.SIGTERM, signal.SIGINT):
-                    _RESULT["interrupted"] = True
+                    _RESULT["interrupted"] = True  # not "unwinding": this thread may run before the handler
+                    interruption.request()
                     _arm_hard_exit(128 + signum)
 
     threading.Thread(target=watch, name="signal-watcher", daemon=True).start()
@@ -122,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     args = build_parser().parse_args(argv)
     configure_environment()
+    interruption.clear()
+    _RESULT["interrupted"] = _RESULT["unwinding"] = False
     signal.signal(signal.SIGTERM, _terminate)  # `kill` unwinds like Ctrl-C: temporary files are removed
     signal.signal(signal.SIGINT, _terminate)
     _watch_signals()
@@ -138,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
                 check_servers()
             payload = args.fn(args)
         payload["seconds"] = round(time.perf_counter() - started, 3)
+        if _RESULT["interrupted"]:  # the signal's exception was swallowed (a destructor) and the work ran on
+            print(f"adaptigraph {args.command}: interrupted after its work was complete; its results were kept",
+                  file=sys.stderr)
+            code, payload = 130, {"error": "interrupted", "result": payload}
     except _known_errors() as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"adaptigraph {args.command}: error: {message}", file=sys.stderr)

@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from adaptigraph import interruption
 from adaptigraph.episodes import Episode, EpisodeWriter
 from registry import Material, Profile
 from sim.episode import episode_seed, simulate_episode
@@ -51,16 +52,18 @@ def generate_dataset(material: Material, profile: Profile, seed: int, path: str 
     """Simulate `profile.episodes` episodes and write them to `path` (temporary file, then rename).
 
     `on_episode(done, total)` is called after each episode is written (progress for a log).
-    An interruption (Ctrl-C, kill, an error in a worker) leaves no file at `path`.
+    An interruption (Ctrl-C, kill, an error in a worker, a stop asked through `adaptigraph.interruption`)
+    leaves no file at `path`.
     """
     from tqdm import tqdm
 
     bar = tqdm(total=profile.episodes, desc=f"simulating {material.name}", unit="episode",
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     with bar, EpisodeWriter(path, material.name, source=f"sim/{material.simulator}") as writer:
-        for episode in simulate_episodes(material, profile, seed, workers, effects):
+        for done, episode in enumerate(simulate_episodes(material, profile, seed, workers, effects), 1):
             writer.write(episode)
             bar.update()
-            if on_episode:
-                on_episode(bar.n, profile.episodes)
+            if on_episode:  # counted here: a disabled bar counts nothing
+                on_episode(done, profile.episodes)
+            interruption.check()  # a kill whose exception a destructor swallowed still stops here
     return Path(path)

@@ -69,3 +69,34 @@ def test_kill_during_training_ends_the_command_within_its_grace_even_when_its_re
     killed = time.monotonic()
     assert proc.wait(timeout=60) != 0
     assert time.monotonic() - killed < 30, "the process outlived its grace"
+
+
+def test_a_signal_whose_exception_was_swallowed_still_ends_the_command_as_interrupted(tmp_path):
+    """A kill whose exception a destructor dropped lets the work run on; the command still reports it: a
+    non-zero exit and an error object, the completed result inside it."""
+    script = tmp_path / "swallowed.py"
+    script.write_text(
+        "import os, signal, sys, time\n"
+        "import cli.main, cli.parser\n"
+        "class Swallowing:\n"
+        "    def __del__(self):\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        time.sleep(0.5)  # the handler runs in here and its KeyboardInterrupt is ignored\n"
+        "def work(args):\n"
+        "    Swallowing()\n"
+        "    return {'done': True}\n"
+        "parser = cli.parser.build_parser()\n"
+        "real = parser.parse_args\n"
+        "def parse(argv=None):\n"
+        "    args = real(argv)\n"
+        "    args.fn = work\n"
+        "    return args\n"
+        "parser.parse_args = parse\n"
+        "cli.main.build_parser = lambda: parser\n"
+        "sys.exit(cli.main.main(['registry', '--json']))\n")
+    env = {**os.environ, "ADAPTIGRAPH_HOME": str(tmp_path / "home"), "PYTHONPATH": os.getcwd()}
+    done = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=60)
+    assert "Exception ignored" in done.stderr, done.stderr  # the exception was indeed swallowed
+    assert done.returncode == 130, done.stderr
+    result = json.loads(done.stdout)
+    assert result["error"] == "interrupted" and result["result"]["done"] is True

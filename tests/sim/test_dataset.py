@@ -53,6 +53,33 @@ def test_interrupt_leaves_nothing_behind(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowing is the point
+def test_a_stop_whose_exception_a_destructor_swallowed_still_stops_after_the_episode(tmp_path):
+    """A signal landing in a destructor (h5py frees its objects in Cython) loses its KeyboardInterrupt; the
+    request it recorded stops the loop after the episode being written, and nothing is left."""
+    from adaptigraph import interruption
+
+    class Swallowing:
+        def __del__(self):
+            interruption.request()
+            raise KeyboardInterrupt  # what a signal handler raising here amounts to: printed and dropped
+
+    seen = []
+
+    def on_episode(done, total):
+        seen.append(done)
+        Swallowing()  # freed at once; its exception is "ignored"
+
+    try:
+        with pytest.raises(KeyboardInterrupt, match="stop requested"):
+            sim.dataset.generate_dataset(ROPE, TINY, seed=1, path=tmp_path / "x.h5", workers=1, progress=False,
+                                         on_episode=on_episode)
+    finally:
+        interruption.clear()
+    assert seen == [1], "the loop ran on past the stop"
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_effect_overrides_are_recorded(tmp_path):
     one = get_profile(ROPE, "tiny").model_copy(update={"episodes": 1, "pushes": 1})
     path = sim.dataset.generate_dataset(ROPE, one, seed=3, path=tmp_path / "e.h5", workers=1,
