@@ -1,0 +1,1 @@
+"""Planning: MPPI over action sequences, scored through the learned model."""
