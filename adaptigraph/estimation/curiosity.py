@@ -12,9 +12,8 @@ import numpy as np
 import torch
 
 from adaptigraph.dynamics.learned import LearnedSimulator
-from adaptigraph.dynamics.steps import PushSteps
-from adaptigraph.dynamics.windows import start_state
 from adaptigraph.metrics import chamfer
+from adaptigraph.planning.push import outside, predict_pushes, start_gaps
 
 PENALTY = 1.0  # m of Chamfer: outweighs any displacement a push can cause
 
@@ -29,47 +28,14 @@ class CuriosityConfig:
     seed: int = 0
 
 
-def tool_path(action: np.ndarray, travel: float, height: float, shape: np.ndarray | None = None) -> np.ndarray:
-    """[S + 1, M, 3] tool particles at the model steps of a straight push (start, every `travel`, end, end).
-
-    `shape` [M, 2]: the tool's particles about its centre in the push's frame (x along the push; see
-    `adaptigraph.episodes.tools.tool_shape`); default one particle, a stick."""
-    start, end = action[:2], action[2:]
-    length = float(np.linalg.norm(end - start))
-    along = np.arange(0.0, length, travel)
-    direction = (end - start) / max(length, 1e-9)
-    xy = np.concatenate([start + along[:, None] * direction, end[None], end[None]])
-    shape = np.zeros((1, 2)) if shape is None else np.asarray(shape, np.float64)
-    left = np.array([-direction[1], direction[0]])
-    offsets = shape[:, :1] * direction + shape[:, 1:] * left  # [M, 2] in the table plane
-    points = xy[:, None, :] + offsets[None]
-    return np.concatenate([points, np.full(points.shape[:2] + (1,), height)], axis=2)
-
-
 def score(model: LearnedSimulator, material: str, obj: np.ndarray, actions: np.ndarray, unit_phi: np.ndarray,
           workspace: tuple[float, float, float, float], config: CuriosityConfig,
           shape: np.ndarray | None = None) -> np.ndarray:
-    """[C] predicted Chamfer displacement of each candidate push (of a tool of `shape`, see `tool_path`)
+    """[C] predicted Chamfer displacement of each candidate push (of a tool of `shape`, see `planning.push.tool_path`)
     minus the penalties."""
-    info = model.config.material(material)
-    height = float(obj[:, 2].mean())
-    paths = [tool_path(a, info.tool_travel, height, shape) for a in actions]
-    out = np.full(len(actions), -PENALTY)
-    x0, x1, y0, y1 = workspace
-    current = torch.from_numpy(obj.astype(np.float64))
-    by_length: dict[int, list[int]] = {}
-    for i, p in enumerate(paths):
-        by_length.setdefault(len(p), []).append(i)
-    with torch.no_grad():
-        for length, members in by_length.items():
-            pushes = [PushSteps(np.repeat(obj[None], length, axis=0), paths[i], True) for i in members]
-            state, tools = start_state(model, pushes, [material] * len(members), [unit_phi] * len(members))
-            final = model.rollout(state, tools)[-1].reshape(len(members), len(obj), 3)
-            gain = chamfer(final, current.expand(len(members), -1, -1)).numpy()
-            outside = ((final[..., 0] < x0) | (final[..., 0] > x1) | (final[..., 1] < y0) | (final[..., 1] > y1))
-            out[members] = gain - PENALTY * outside.any(dim=1).numpy()
-    start_gap = np.min(np.linalg.norm(actions[:, None, :2] - obj[None, :, :2], axis=2), axis=1)
-    return out - PENALTY * (start_gap < config.min_distance)
+    final = predict_pushes(model, material, obj, actions, unit_phi, shape)
+    gain = chamfer(final, torch.from_numpy(obj.astype(np.float64)).expand(len(final), -1, -1)).numpy()
+    return gain - PENALTY * outside(final, workspace) - PENALTY * (start_gaps(actions, obj) < config.min_distance)
 
 
 def sample_actions(obj: np.ndarray, count: int, push_length: tuple[float, float],
@@ -91,7 +57,7 @@ def choose_push(model: LearnedSimulator, material: str, obj: np.ndarray, unit_ph
     by MPPI.
 
     workspace and push_length come from the material's registry entry (`interaction`); `shape` is the
-    tool's (`tool_path`; default a stick).
+    tool's (`planning.push.tool_path`; default a stick).
     """
     actions = sample_actions(obj, config.samples, push_length, rng)
     scores = score(model, material, obj, actions, unit_phi, workspace, config, shape)

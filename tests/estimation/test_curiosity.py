@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from adaptigraph.dynamics.learned import LearnedSimulator
-from adaptigraph.estimation.curiosity import PENALTY, CuriosityConfig, choose_push, score, tool_path
+from adaptigraph.estimation.curiosity import PENALTY, CuriosityConfig, choose_push, score
+from adaptigraph.planning.push import tool_path
 from adaptigraph.estimation.interactive import interact
 from adaptigraph.estimation.search import SearchConfig
 from registry import get_material
