@@ -165,6 +165,38 @@ def cmd_estimate(args: argparse.Namespace) -> dict:
             "model_uri": result["model_uri"]}
 
 
+def cmd_plan(args: argparse.Namespace) -> dict:
+    from adaptigraph.planning.tasks import task_of
+    from registry import get_material
+
+    for name, value, least in (("--episodes", args.episodes, 1), ("--samples", args.samples, 2),
+                               ("--steps", args.steps, 1), ("--interactions", args.interactions, 0)):
+        if value is not None and value < least:
+            raise UsageError(f"{name} {value}: must be at least {least}")
+    model = _check_model(args.model)
+    trained = [m.name for m in model.config.materials]
+    material = args.material or (trained[0] if len(trained) == 1 else None)
+    if material is None:
+        raise UsageError(f"--material: the model knows {', '.join(trained)}; name one")
+    if material not in trained:
+        raise UsageError(f"--material {material}: the model was trained on {', '.join(trained)}, not {material}")
+    task_of(get_material(material), args.task)  # an unknown task: the material's tasks, in one line
+    start_flows()
+    from flows.planning import plan
+
+    result = plan(model=args.model, material=material, task=args.task, episodes=args.episodes, seed=args.seed,
+                  samples=args.samples, steps=args.steps, interactions=args.interactions)
+    methods = {m: {k: s[k] for k in ("success_rate", "median_final_error", "errors_by_step")}
+               for m, s in result["summary"].items()}
+    for m, s in methods.items():
+        print(f"{m}: success {s['success_rate']:.0%} at {result['threshold']:g}, median final error "
+              f"{s['median_final_error']:.3g}", file=sys.stderr)
+    print(f"results: {result['results']} (MLflow run {result['run_id']})", file=sys.stderr)
+    return {"task": args.task, "material": material, "threshold": result["threshold"], "methods": methods,
+            "episodes": args.episodes, "run_id": result["run_id"], "results": result["results"],
+            "model_uri": result["model_uri"], "cache_hit": result["cache_hit"]}
+
+
 def cmd_demo(args: argparse.Namespace) -> dict:
     _check_seeds(args.seeds)
     start_flows()

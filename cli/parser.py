@@ -6,8 +6,8 @@ import argparse
 from collections.abc import Callable
 
 from cli.commands import (cmd_add_effect, cmd_compare, cmd_demo, cmd_diagnose, cmd_discover, cmd_estimate,
-                          cmd_evaluate, cmd_generate, cmd_measure, cmd_registry, cmd_runs, cmd_sweep, cmd_train,
-                          cmd_validate)
+                          cmd_evaluate, cmd_generate, cmd_measure, cmd_plan, cmd_registry, cmd_runs, cmd_sweep,
+                          cmd_train, cmd_validate)
 
 DESCRIPTION = "the AdaptiGraph experiment orchestrator: one subcommand per flow; --json prints one JSON object"
 
@@ -54,6 +54,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pushes", type=int, help="estimate from the first K pushes of each episode (default: all)")
     p.add_argument("--trials", type=int, help="objective evaluations per object (default 50)")
     p.add_argument("--seed", type=int, default=0)
+    p = add("plan", cmd_plan, "closed-loop MPPI planning: estimate each object's φ from a few pushes, then push it "
+            "to a target with the adapted model, the unadapted one and the true φ")
+    p.add_argument("--model", required=True, help="models:/NAME/VERSION, models:/NAME@ALIAS, or a model file")
+    p.add_argument("--material", help="the object's material (default: the model's, when it knows one)")
+    p.add_argument("--task", required=True, help="a task the registry declares for the material (adaptigraph registry)")
+    p.add_argument("--episodes", type=int, default=20, help="objects, each with its own target (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="episode i's object and target come from seed + i")
+    p.add_argument("--samples", type=int, help="pushes per MPPI iteration (default 128)")
+    p.add_argument("--steps", type=int, help="pushes at most per episode (default 10)")
+    p.add_argument("--interactions", type=int, help="curiosity pushes φ is estimated from (default 3)")
     p = add("measure", cmd_measure, "simulate measurements with a hidden effect (truth in FILE.truth.json)")
     p.add_argument("--material", required=True)
     p.add_argument("--effect", action="append", required=True, metavar="NAME=VALUE|none",

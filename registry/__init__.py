@@ -13,9 +13,9 @@ import yaml
 from pydantic import ValidationError
 
 from adaptigraph.hashing import value_sha256
-from registry.schema import Effect, Material, Profile, Quantity, Registry, RegistryError
+from registry.schema import Effect, Material, Profile, Quantity, Registry, RegistryError, Task
 
-__all__ = ["Effect", "Material", "Profile", "Quantity", "Registry", "RegistryError",
+__all__ = ["Effect", "Material", "Profile", "Quantity", "Registry", "RegistryError", "Task",
            "default_registry_path", "load_registry", "get_material", "get_profile", "material_digest", "material_list", "resolve"]
 
 DEFAULT_PATH = Path(__file__).with_name("materials.yaml")

@@ -79,6 +79,14 @@ materials:
       tool_neighbours: 10
     estimation:
       cost: chamfer            # point sets without correspondence: Chamfer between outcomes
+    tasks:
+      straighten:
+        description: lay the rope straight at a target pose (the paper's rope straightening)
+        target: straight_line
+        cost: chamfer
+        threshold: 0.01          # m of Chamfer
+        move: [0.0, 0.08]
+        turn: [-0.8, 0.8]
     profiles:
       # training: the budget of a model trained on the profile's data (TrainConfig fields); model: its size
       tiny: {description: "tests: seconds", episodes: 4, pushes: 2,
@@ -183,6 +191,14 @@ materials:
       stride: 3                # box 2.6 times a rope; on 20 boxes of data seed 424242 (3 pushes) horizon/stride
       # 1/3 erred 0.27 (mean |CoP error|) in 1.1 s, 2/3 0.27 in 1.8 s, 1/1 0.32 in 2.5 s, 1/2 0.33, 2/4 0.33,
       # 3/6 0.40 (bench/README.md, "The box's centre of pressure")
+    tasks:
+      push_to_pose:
+        description: push the box to a target pose (the paper's box pushing)
+        target: rigid_pose
+        cost: mse
+        threshold: 4.0e-4        # m^2 over the particles: 2 cm RMS
+        move: [0.05, 0.15]
+        turn: [-0.8, 0.8]
     profiles:
       tiny: {description: "tests: seconds", episodes: 4, pushes: 2,
              training: {epochs: 1, batch_size: 8}, model: {hidden: 16, propagation_steps: 1, mlp_layers: 1}}

@@ -183,6 +183,33 @@ class Estimation(_Frozen):
         return {"cost": self.cost, "stride": self.stride, **({"horizon": self.horizon} if self.horizon else {})}
 
 
+class Task(_Frozen):
+    """A planning task: push the object until `cost` to a target state is at most `threshold`."""
+
+    description: str = ""
+    target: Literal["straight_line", "rigid_pose"] = Field(
+        description="how a target is made from the object's particles: straight_line, as many points evenly "
+                    "along a segment as long as the object's minimum spanning tree (a rope laid straight); "
+                    "rigid_pose, the particles moved by a planar rigid motion (a box at another pose)")
+    cost: Literal["chamfer", "mse"] = Field(
+        description="distance to the target: chamfer (m; point sets without correspondence) or mse (m^2 over "
+                    "corresponding particles: needs pushes recorded with correspondence)")
+    threshold: float = Field(gt=0, description="success when the final cost is at most this (the cost's unit)")
+    move: tuple[float, float] = Field(description="m, distance of the target's centre from the object's")
+    turn: tuple[float, float] = Field(description="rad, the target's turn from the object's principal axis")
+    min_distance: float = Field(0.02, ge=0, description="m, d_min: a push may not start closer than this to "
+                                "the object (0 for a grasp)")
+
+    @model_validator(mode="after")
+    def _check(self) -> Task:
+        for name, (lo, hi) in (("move", self.move), ("turn", self.turn)):
+            if not lo <= hi:
+                raise ValueError(f"{name} {[lo, hi]} must satisfy low <= high")
+        if self.move[0] < 0:
+            raise ValueError(f"move {list(self.move)}: a distance is >= 0")
+        return self
+
+
 class Profile(_Frozen):
     description: str = ""
     episodes: int = Field(ge=1)
@@ -198,7 +225,7 @@ class Profile(_Frozen):
         return self.model_dump(mode="json", exclude={"training", "model"})
 
 
-MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid", "point"}  # read by the model only; editing them never regenerates data
+MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid", "point", "tasks"}  # read by the model only; editing them never regenerates data
 
 
 class Material(_Frozen):
@@ -214,6 +241,7 @@ class Material(_Frozen):
     steps: Steps
     graph: Graph
     estimation: Estimation = Field(default_factory=Estimation)
+    tasks: dict[Name, Task] = Field(default_factory=dict, description="planning tasks by name (adaptigraph plan)")
     rigid: bool = Field(False, description="the object moves as one rigid body (a box): the model predicts only "
                         "its rigid motion, a translation in the table plane and a turn")
     point: tuple[Name, Name] | None = Field(None, description="two properties that name a point in box "

@@ -73,9 +73,9 @@ def material_declarations(names, exclude: tuple[str, ...] = (), only: tuple[str,
 
 def datasets_materials_policy(parameter: str = "datasets") -> CachePolicy:
     """A key part over the registry declarations of the materials of the data sets in `parameter`, less
-    their `estimation` section (how φ is searched for does not change the model)."""
+    their `estimation` and `tasks` sections (how φ is searched for and what is planned do not change the model)."""
     return CacheKeyFnPolicy(cache_key_fn=lambda _ctx, params: material_declarations(
-        (d["material"] for d in params[parameter]), exclude=("estimation",)))
+        (d["material"] for d in params[parameter]), exclude=("estimation", "tasks")))
 
 
 def file_material_policy(*parameters: str) -> CachePolicy:

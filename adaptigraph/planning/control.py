@@ -1,0 +1,193 @@
+"""Closed-loop planning (MPC): estimate φ from a few curiosity-chosen pushes, then plan each push with MPPI
+through the model, execute it in the world (the project's simulator), observe and replan.
+
+The same start and target are planned with three property vectors: the estimate (*adapted*), the
+training mean (*without adaptation*) and the object's true φ (*true φ*, an upper reference).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
+from adaptigraph.episodes import Episode
+from adaptigraph.estimation.adapt import adapt
+from adaptigraph.estimation.curiosity import CuriosityConfig, choose_push, sample_actions
+from adaptigraph.estimation.search import SearchConfig
+from adaptigraph.planning.mppi import MPPIConfig, mppi
+from adaptigraph.planning.push import predict_pushes
+from adaptigraph.planning.tasks import PlanningInputError, final_error, penalties, sample_target, task_of, task_term
+from adaptigraph.pointcloud import farthest_point_indices
+from registry import Material, Task
+
+METHODS = ("adapted", "without_adaptation", "true_phi")
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    samples: int = 128  # pushes per MPPI iteration
+    iterations: int = 3  # MPPI updates per planned push (after the best of `samples` random pushes)
+    temperature: float = 0.05  # MPPI lambda on batch-normalized costs
+    noise: float = 0.02  # m, std of the perturbations of a push's start and end
+    steps: int = 10  # pushes at most per episode (the paper: 10)
+    interactions: int = 3  # curiosity-chosen pushes that φ is estimated from before planning
+    search: SearchConfig = field(default_factory=SearchConfig)
+    curiosity: CuriosityConfig = field(default_factory=CuriosityConfig)
+
+
+def limit_length(actions: np.ndarray, push_length: tuple[float, float]) -> np.ndarray:
+    """[C, 4] pushes whose length is clipped into `push_length` (m), start and direction kept."""
+    actions = np.array(actions, np.float64)
+    delta = actions[:, 2:] - actions[:, :2]
+    length = np.linalg.norm(delta, axis=1, keepdims=True)
+    direction = np.where(length > 1e-9, delta / np.maximum(length, 1e-9), [[1.0, 0.0]])
+    actions[:, 2:] = actions[:, :2] + direction * np.clip(length, *push_length)
+    return actions
+
+
+def push_costs(model: LearnedSimulator, material: Material, task: Task, obj: np.ndarray, target: np.ndarray,
+               unit_phi: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """[C] task term of each push's predicted outcome plus the penalties (the paper's planning cost)."""
+    states = predict_pushes(model, material.name, obj, actions, unit_phi)
+    return task_term(task, states, target) + penalties(task, states, actions, obj, material.interaction.workspace)
+
+
+def plan_push(model: LearnedSimulator, material: Material, task: Task, obj: np.ndarray, target: np.ndarray,
+              unit_phi: np.ndarray, config: PlanConfig, rng: np.random.Generator,
+              warm: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """The next push [x0, y0, x1, y1] (m) and its predicted cost: the best of `samples` pushes aimed at the
+    object (and `warm`, the last plan, when given) starts MPPI over the push's start and end."""
+    push_length = material.interaction.push_length
+    cost = lambda seqs: push_costs(model, material, task, obj, target, unit_phi,  # noqa: E731
+                                   limit_length(seqs[:, 0], push_length))
+    seeds = sample_actions(obj, config.samples, push_length, rng)
+    if warm is not None:
+        seeds = np.concatenate([seeds, np.asarray(warm, np.float64)[None]])
+    first = cost(seeds[:, None])
+    start = seeds[int(np.argmin(first))]
+    x0, x1, y0, y1 = material.interaction.workspace
+    low, high = np.array([x0, y0, x0, y0]), np.array([x1, y1, x1, y1])
+    result = mppi(cost, start[None], low, high, np.full(4, config.noise),
+                  MPPIConfig(samples=config.samples, iterations=config.iterations, temperature=config.temperature),
+                  rng)
+    return limit_length(result.best, push_length)[0], result.best_cost  # the start is MPPI's first sample
+
+
+@dataclass
+class PlannedEpisode:
+    seed: int
+    truth: dict[str, float]  # the object's properties, registry units
+    estimate: dict[str, float]  # from the interactions
+    target: np.ndarray  # [N, 3] m
+    start: np.ndarray  # [N, 3] m, after the interactions
+    errors: dict[str, list[float]]  # per method: the task term after 0, 1, ... pushes (stops at success)
+    actions: dict[str, list[list[float]]]  # per method: the executed pushes
+    frames: dict[str, list[np.ndarray]]  # per method: the object after each push
+
+
+def _fresh_object(material: Material, seed: int):
+    """The world: a scene with the object of `seed` (properties and geometry drawn from the registry's
+    ranges), and the recorded particles' indices."""
+    from sim import build_scene
+
+    rng = np.random.default_rng(seed)
+    properties = {k: q.sample(rng) for k, q in material.properties.items()}
+    geometry = {k: q.sample(rng) for k, q in material.geometry.items()}
+    scene = build_scene(material)
+    scene.reset(geometry, material.physical_parameters(properties), rng)
+    keep = np.sort(farthest_point_indices(scene.positions(), material.particles.recorded))
+    return scene, keep, properties, rng
+
+
+def plan_episode(model: LearnedSimulator, material: Material, task_name: str, seed: int,
+                 config: PlanConfig, methods: tuple[str, ...] = METHODS) -> PlannedEpisode:
+    """One object of `seed`: `interactions` curiosity pushes, φ estimated from them, a target drawn from the
+    task's ranges; then each method's closed loop from that same state, at most `steps` pushes."""
+    from sim.episode import record_push
+
+    task = task_of(material, task_name)
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise PlanningInputError(f"unknown planning method(s) {', '.join(unknown)} (known: {', '.join(METHODS)})")
+    if material.tool.particles != 1:
+        raise PlanningInputError(f"material {material.name!r}: planning pushes a one-particle tool (a stick); "
+                                 f"its tool has {material.tool.particles}")
+    info = model.config.material(material.name)  # a model without the material: ModelInputError naming it
+    scene, keep, truth, rng = _fresh_object(material, seed)
+    pushes, interaction_actions, belief = [], [], np.asarray(info.mean_phi())
+    for _ in range(config.interactions):
+        obj = scene.positions()[keep]
+        action = choose_push(model, material.name, obj, belief, material.interaction.workspace,
+                             material.interaction.push_length, config.curiosity, rng)
+        interaction_actions.append(action)
+        pushes.append(record_push(scene, action, material, keep))
+    if task.cost == "mse" and not all(p.correspondence for p in pushes):
+        raise PlanningInputError(f"task {task_name!r}: cost mse needs particles with correspondence")
+    estimate = {k: float(v) for k, v in zip(info.properties, info.mean_phi())}
+    unit_estimate = np.asarray(info.mean_phi())
+    if pushes:
+        episode = Episode(name=f"plan{seed}", tool=material.tool.kind, tool_radius=material.tool.radius,
+                          pushes=tuple(pushes))
+        result = adapt(model, episode, material.name, None, config.search)
+        estimate, unit_estimate = result.properties, result.estimate.phi
+    start = scene.positions()[keep].astype(np.float64)
+    target = sample_target(task, start, material.interaction.workspace, rng)
+    phis = {"adapted": unit_estimate, "without_adaptation": np.asarray(info.mean_phi()),
+            "true_phi": normalize_phi(info.scales, [truth[k] for k in info.properties])}
+    errors, actions, frames = {}, {}, {}
+    for i, method in enumerate(methods):
+        world, _, _, _ = _fresh_object(material, seed)  # the same object (the simulator is deterministic),
+        for action in interaction_actions:  # brought to the same start by the same pushes
+            record_push(world, action, material, keep)
+        plan_rng = np.random.default_rng([seed, i])
+        obj = world.positions()[keep].astype(np.float64)
+        errors[method], actions[method], frames[method] = [final_error(task, obj, target)], [], [obj]
+        warm = None
+        for _ in range(config.steps):
+            if errors[method][-1] <= task.threshold:
+                break
+            warm, _ = plan_push(model, material, task, obj, target, phis[method], config, plan_rng, warm)
+            record_push(world, warm, material, keep)
+            obj = world.positions()[keep].astype(np.float64)
+            actions[method].append(warm.tolist())
+            frames[method].append(obj)
+            errors[method].append(final_error(task, obj, target))
+    return PlannedEpisode(seed, truth, estimate, target, start, errors, actions, frames)
+
+
+def success_rates(episodes: list[PlannedEpisode], thresholds: np.ndarray) -> dict[str, np.ndarray]:
+    """Per method: the share of episodes whose final error is at most each threshold."""
+    out = {}
+    for method in episodes[0].errors:
+        final = np.array([e.errors[method][-1] for e in episodes])
+        out[method] = (final[None, :] <= np.asarray(thresholds)[:, None]).mean(axis=1)
+    return out
+
+
+def errors_by_step(episodes: list[PlannedEpisode], steps: int) -> dict[str, np.ndarray]:
+    """Per method: [episodes, steps + 1] the error after each push, a finished episode holding its last."""
+    out = {}
+    for method in episodes[0].errors:
+        rows = []
+        for e in episodes:
+            err = e.errors[method]
+            rows.append(err + [err[-1]] * (steps + 1 - len(err)))
+        out[method] = np.array(rows)
+    return out
+
+
+def summarize(episodes: list[PlannedEpisode], task: Task, steps: int) -> dict:
+    """Per method: success rate at the task's threshold, median final error, the error by step (25/50/75th
+    percentiles over episodes); the JSON `adaptigraph plan` prints."""
+    by_step = errors_by_step(episodes, steps)
+    out = {}
+    for method, rows in by_step.items():
+        final = rows[:, -1]
+        q = np.percentile(rows, [25, 50, 75], axis=0)
+        out[method] = {"success_rate": float((final <= task.threshold).mean()),
+                       "successes": int((final <= task.threshold).sum()),
+                       "median_final_error": float(np.median(final)),
+                       "errors_by_step": {"p25": q[0].tolist(), "median": q[1].tolist(), "p75": q[2].tolist()}}
+    return out

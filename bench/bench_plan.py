@@ -1,0 +1,117 @@
+"""Benchmark: closed-loop MPPI planning with the adapted model, against the unadapted model and the true φ.
+
+    python bench/bench_plan.py --model MODEL --material M --task T [--episodes 20] [--seed-base 610000]
+                               [--steps 10] [--interactions 3] [--samples 128] [--iterations 3] [--out DIR]
+
+Each episode draws an object from the registry's ranges (seed = seed base + episode), estimates φ from
+`--interactions` curiosity-chosen pushes, draws a target from the task's ranges, then runs the closed loop
+(plan one push with MPPI through the model, execute it in the simulator, observe, replan; at most
+`--steps` pushes) with the estimate (*adapted*), the training mean (*without adaptation*) and the true φ.
+Prints per method the success rate at the task's threshold with its Wilson 95% interval, the median final
+error, and the median error after each push with its 25-75% band; then the success-rate gap *adapted* −
+*without adaptation* at the threshold where *without adaptation* succeeds half the time, with a paired
+bootstrap 95% interval (the issue's target: >= 20 points, the interval above zero; adapted within 10 points
+of the true φ). Seconds per planned push and per episode. `--out DIR`: results.json and plan.png (the
+layout of the paper's planning figure: error against step, success rate against threshold).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a rate."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(centre - half), float(centre + half)
+
+
+def paired_gap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, draws: int = 10000) -> tuple[float, float, float]:
+    """Mean of a - b (0/1 successes of the same episodes) with a bootstrap 95% interval over episodes."""
+    diff = a.astype(float) - b.astype(float)
+    boots = diff[rng.integers(len(diff), size=(draws, len(diff)))].mean(axis=1)
+    return float(diff.mean()), float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True)
+    parser.add_argument("--material", required=True)
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed-base", type=int, default=610000)
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--interactions", type=int, default=3)
+    parser.add_argument("--samples", type=int, default=128)
+    parser.add_argument("--iterations", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", help="folder for results.json and plan.png")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from adaptigraph.dynamics.io import load_model
+    from adaptigraph.planning.control import METHODS, PlanConfig, plan_episode, summarize
+    from adaptigraph.planning.plots import plot_summary
+    from adaptigraph.planning.tasks import task_of
+    from registry import get_material
+
+    model, _ = load_model(args.model)
+    material = get_material(args.material)
+    task = task_of(material, args.task)
+    config = PlanConfig(samples=args.samples, iterations=args.iterations, steps=args.steps,
+                        interactions=args.interactions)
+    episodes, started = [], time.perf_counter()
+    for i in range(args.episodes):
+        t = time.perf_counter()
+        e = plan_episode(model, material, args.task, args.seed_base + i, config)
+        episodes.append(e)
+        pushes = sum(len(a) for a in e.actions.values())
+        print(f"episode {i + 1}/{args.episodes} (seed {args.seed_base + i}): "
+              + ", ".join(f"{m} {e.errors[m][0]:.3g} -> {e.errors[m][-1]:.3g} in {len(e.actions[m])}" for m in METHODS)
+              + f" | {time.perf_counter() - t:.0f} s, {pushes} planned pushes", flush=True)
+    seconds = time.perf_counter() - started
+    planned = sum(len(a) for e in episodes for a in e.actions.values())
+    final = {m: np.array([e.errors[m][-1] for e in episodes]) for m in METHODS}
+    summary = summarize(episodes, task, args.steps)
+    unit = "m" if task.cost == "chamfer" else "m^2"
+    print(f"\n{args.material} {args.task}: {len(episodes)} episodes, seed base {args.seed_base}; threshold "
+          f"{task.threshold:g} {unit}; {seconds / len(episodes):.0f} s per episode, "
+          f"{seconds / max(planned, 1):.2f} s per planned push (simulation included)")
+    for m in METHODS:
+        s = summary[m]
+        lo, hi = wilson(s["successes"], len(episodes))
+        s["interval"] = [lo, hi]
+        print(f"  {m:19s} success {s['successes']}/{len(episodes)} = {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}], "
+              f"median final {s['median_final_error']:.3g} {unit}; median by step "
+              + " ".join(f"{v:.3g}" for v in s["errors_by_step"]["median"]))
+    half = float(np.median(final["without_adaptation"]))  # w/o adaptation succeeds on half the episodes here
+    rng = np.random.default_rng(0)
+    gap = paired_gap(final["adapted"] <= half, final["without_adaptation"] <= half, rng)
+    ref = paired_gap(final["true_phi"] <= half, final["adapted"] <= half, rng)
+    print(f"  at {half:.3g} {unit} (w/o adaptation's median final error): adapted − w/o adaptation "
+          f"{gap[0] * 100:+.0f} points [{gap[1] * 100:+.0f}, {gap[2] * 100:+.0f}] (target >= +20, interval above 0); "
+          f"true φ − adapted {ref[0] * 100:+.0f} points [{ref[1] * 100:+.0f}, {ref[2] * 100:+.0f}] (target <= 10)")
+    results = {"task": args.task, "material": args.material, "threshold": task.threshold, "episodes": len(episodes),
+               "seed_base": args.seed_base, "seconds_per_episode": seconds / len(episodes), "methods": summary,
+               "half_threshold": half, "gap_adapted_minus_without": gap, "gap_true_minus_adapted": ref}
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(results, indent=1))
+        plot_summary(episodes, task, args.steps, str(out / "plan.png"),
+                     f"{args.material} {args.task}, {len(episodes)} episodes (seeds {args.seed_base}+)")
+        print(f"wrote {out / 'results.json'} and {out / 'plan.png'}")
+
+
+if __name__ == "__main__":
+    main()
