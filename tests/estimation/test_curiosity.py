@@ -6,9 +6,9 @@ import torch
 
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.estimation.curiosity import PENALTY, CuriosityConfig, choose_push, score
-from adaptigraph.planning.push import tool_path
 from adaptigraph.estimation.interactive import interact
 from adaptigraph.estimation.search import SearchConfig
+from adaptigraph.planning.push import tool_path
 from registry import get_material
 from tests.fixtures.dynamics import tiny_config
 
