@@ -31,9 +31,10 @@ def _known_errors() -> tuple[type[BaseException], ...]:
              ServerUnreachable]
     # errors of modules that load torch or MLflow: only raised once their module was imported, so a
     # command that failed before needing them does not pay seconds of imports to say so
-    for module, name in (("adaptigraph.dynamics.io", "ModelFileError"), ("adaptigraph.dynamics.train", "TrainingDiverged"),
+    for module, name in (("adaptigraph.dynamics.io", "ModelFileError"),
+                         ("adaptigraph.dynamics.train", "TrainingDiverged"),
                          ("tasks.runs", "RunLookupError"), ("tasks.tracking", "ModelReferenceError"),
-                         ("sim.replay", "UnsupportedPush")):
+                         ("sim.replay", "UnsupportedPush"), ("adaptigraph.planning.tasks", "PlanningInputError")):
         if module in sys.modules:
             known.append(getattr(sys.modules[module], name))
     return tuple(known)
