@@ -1,6 +1,6 @@
 """Benchmark (a diagnostic): does the box model fit its training pushes, and does it carry to new boxes?
 
-    python bench/bench_box_fit.py [--boxes 200] [--pushes 3] [--epochs 20] [--seed 424242] [--keep DIR]
+    python bench/bench_box_fit.py [--boxes 200] [--pushes 3] [--epochs 20] [--seed 424242] [--noise M] [--keep DIR]
 
 Simulates BOXES boxes x PUSHES pushes (data seed SEED: the box model's design is chosen on the default,
 so its figures are diagnostics, not results) into a temporary folder or DIR, trains the default *Ours* on the box alone (70/10/20 split by box, the checkpoint kept by
@@ -34,6 +34,7 @@ def main() -> None:
     parser.add_argument("--pushes", type=int, default=3)
     parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=424242, help="data seed")
+    parser.add_argument("--noise", type=float, help="m, the input-history walk (a box's is rigid; default: TrainConfig's)")
     parser.add_argument("--keep", help="write the data set and the model here (bench_estimate.py --model DIR/box-ours.pt)")
     args = parser.parse_args()
     torch.set_num_threads(2)
@@ -53,10 +54,11 @@ def main() -> None:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "boxes.h5"
     generate_dataset(box, Profile(episodes=args.boxes, pushes=args.pushes), args.seed, path, workers=2)
-    cfg = TrainConfig(epochs=args.epochs, validation_fraction=0.1, test_fraction=0.2, threads=2)
+    cfg = TrainConfig(epochs=args.epochs, validation_fraction=0.1, test_fraction=0.2, threads=2,
+                      **({} if args.noise is None else {"noise": args.noise}))
     started = time.time()
     res = fit([str(path)], "ours", cfg, {}, progress=False)
-    print(f"{args.boxes} boxes x {args.pushes} pushes, data seed {args.seed}; trained {args.epochs} epochs in "
+    print(f"{args.boxes} boxes x {args.pushes} pushes, data seed {args.seed}, noise {cfg.noise * 1e3:.1f} mm; trained {args.epochs} epochs in "
           f"{time.time() - started:.0f} s, kept epoch {res.best_epoch}; validation rollout (mm):",
           [round(h["validation_rollout"] * 1e3, 1) for h in res.history])
     model = res.model
