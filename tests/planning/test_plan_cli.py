@@ -1,5 +1,8 @@
 """`adaptigraph plan` as a user runs it: the JSON the issue names, a cached rerun, GIFs in MLflow, bad input."""
 
+import os
+
+import mlflow
 import torch
 
 from adaptigraph.dynamics.io import save_model
@@ -22,8 +25,13 @@ def test_plan_prints_each_methods_figures_logs_an_animation_and_reruns_from_the_
         assert set(figures) == {"success_rate", "median_final_error", "errors_by_step"}
         assert len(figures["errors_by_step"]["median"]) == 2  # the start and after the one push
     assert result["threshold"] == 0.01 and result["cache_hit"] is False
-    assert sorted(p.name for p in (tmp_path / "home").rglob("*.gif")) == ["adapted.gif", "true_phi.gif",
-                                                                          "without_adaptation.gif"]
+    # the command's MLflow: the one exported to it (a test session's), else its home's SQLite file
+    client = mlflow.MlflowClient(os.environ.get("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'home' / 'mlflow.db'}"))
+    parent = client.get_run(result["run_id"])
+    assert "plan.png" in {a.path for a in client.list_artifacts(result["run_id"])}
+    children = client.search_runs([parent.info.experiment_id], f"tags.mlflow.parentRunId = '{result['run_id']}'")
+    assert len(children) == 1 and {a.path for a in client.list_artifacts(children[0].info.run_id)} >= {
+        "adapted.gif", "without_adaptation.gif", "true_phi.gif", "episode.json"}
     code, out, err = run(*args, home=tmp_path / "home")
     assert code == 0, err
     again = one_json(out)
