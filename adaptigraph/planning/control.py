@@ -50,7 +50,7 @@ def limit_length(actions: np.ndarray, push_length: tuple[float, float]) -> np.nd
 def push_costs(model: LearnedSimulator, material: Material, task: Task, obj: np.ndarray, target: np.ndarray,
                unit_phi: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """[C] task term of each push's predicted outcome plus the penalties (the paper's planning cost)."""
-    states = predict_pushes(model, material.name, obj, actions, unit_phi)
+    states = predict_pushes(model, material.name, obj, actions, unit_phi, tool_radius=material.tool.radius)
     return task_term(task, states, target) + penalties(task, states, actions, obj, material.interaction.workspace)
 
 

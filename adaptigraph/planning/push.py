@@ -31,20 +31,55 @@ def tool_path(action: np.ndarray, travel: float, height: float, shape: np.ndarra
     return np.concatenate([points, np.full(points.shape[:2] + (1,), height)], axis=2)
 
 
+def contact_travel(actions: np.ndarray, obj: np.ndarray, reach: float, samples: int = 64) -> np.ndarray:
+    """[C] m: how far each push's centre travels after it first comes within `reach` of an object particle
+    (table plane; the path sampled at `samples` points); 0 for a push that never does."""
+    actions = np.asarray(actions, np.float64)
+    t = np.linspace(0.0, 1.0, samples)
+    path = actions[:, None, :2] + t[None, :, None] * (actions[:, None, 2:] - actions[:, None, :2])  # [C, S, 2]
+    xy = np.asarray(obj, np.float64)[:, :2]
+    near = np.min(np.linalg.norm(path[:, :, None, :] - xy[None, None], axis=3), axis=2) <= reach  # [C, S]
+    length = np.linalg.norm(actions[:, 2:] - actions[:, :2], axis=1)
+    return np.where(near.any(axis=1), length * (1.0 - t[np.argmax(near, axis=1)]), 0.0)
+
+
+def touches(actions: np.ndarray, obj: np.ndarray, tool_radius: float, travel: float) -> np.ndarray:
+    """[C] bool: the push's path reaches the object (`contact_reach`) with at least `travel` m of its travel
+    left: the pushes a model learns from pass through the object; one that grazes it at its end is not one."""
+    return contact_travel(actions, obj, contact_reach(obj, tool_radius)) >= travel
+
+
+def contact_reach(obj: np.ndarray, tool_radius: float) -> float:
+    """m: a push whose path stays farther than this from every particle never touches the object: the tool's
+    radius plus half the particles' median nearest-neighbour spacing (a path between two particles of the
+    surface is still on it)."""
+    from scipy.spatial import cKDTree
+
+    xy = np.asarray(obj, np.float64)[:, :2]
+    spacing = float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1])) if len(xy) > 1 else 0.0
+    return tool_radius + 0.5 * spacing
+
+
 def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, actions: np.ndarray,
-                   unit_phi: np.ndarray, shape: np.ndarray | None = None, chunk: int = 512) -> torch.Tensor:
+                   unit_phi: np.ndarray, shape: np.ndarray | None = None, chunk: int = 512,
+                   tool_radius: float | None = None) -> torch.Tensor:
     """[C, N, 3] float64: the object `obj` [N, 3] (m) after each of the C pushes `actions` [C, 4], as the model
     predicts it with the normalized property vector `unit_phi`.
 
-    Pushes with the same number of model steps roll out together, `chunk` at a time (memory: a chunk of
-    pushes is one graph batch).
+    With `tool_radius` (m), a push that does not reach the object with at least one model step of travel
+    left (`touches`) leaves it where it is, without a rollout: the model learned from pushes that pass
+    through objects and predicts motion for one that misses or grazes it (a planner exploits exactly that). Pushes with the same
+    number of model steps roll out together, `chunk` at a time (a chunk of pushes is one graph batch).
     """
     info = model.config.material(material)
     height = float(obj[:, 2].mean())
-    paths = [tool_path(a, info.tool_travel, height, shape) for a in np.asarray(actions, np.float64)]
-    out = torch.empty(len(paths), len(obj), 3, dtype=torch.float64)
+    actions = np.asarray(actions, np.float64)
+    out = torch.from_numpy(np.asarray(obj, np.float64)).repeat(len(actions), 1, 1)
+    touching = (np.ones(len(actions), bool) if tool_radius is None
+                else touches(actions, obj, tool_radius, info.tool_travel))
+    paths = {i: tool_path(actions[i], info.tool_travel, height, shape) for i in np.flatnonzero(touching)}
     by_length: dict[int, list[int]] = {}
-    for i, p in enumerate(paths):
+    for i, p in paths.items():
         by_length.setdefault(len(p), []).append(i)
     with torch.no_grad():
         for length, members in by_length.items():

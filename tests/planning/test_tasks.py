@@ -78,3 +78,17 @@ def test_an_unknown_task_and_a_target_off_the_table_are_one_line_errors():
         task_of(ROPE, "fold")
     with pytest.raises(PlanningInputError, match="outside the workspace"):
         check_target(np.array([[5.0, 0.0, 0.0]]), ROPE.interaction.workspace)
+
+
+def test_a_push_touches_only_with_travel_left_after_it_reaches_the_object():
+    from adaptigraph.planning.push import contact_reach, contact_travel, touches
+
+    obj = np.array([[x, 0.0, 0.05] for x in np.linspace(-0.1, 0.1, 11)])  # a row of particles 2 cm apart
+    assert contact_reach(obj, 0.01) == pytest.approx(0.02)  # the stick's radius plus half the spacing
+    actions = np.array([[0.0, -0.10, 0.0, 0.05],    # through the row: reaches y = -0.02 after 8 cm, 7 cm left
+                        [0.0, -0.10, 0.0, -0.03],   # stops 3 cm short: never within reach
+                        [0.0, -0.10, 0.0, -0.015],  # grazes it: reaches it 0.5 cm before its end
+                        [0.0, -0.03, 0.0, -0.15]])  # starts 3 cm away and moves off
+    travel = contact_travel(actions, obj, 0.02, samples=301)
+    assert travel == pytest.approx([0.07, 0.0, 0.005, 0.0], abs=1e-3)
+    assert touches(actions, obj, 0.01, 0.015).tolist() == [True, False, False, False]
