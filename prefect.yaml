@@ -39,6 +39,12 @@ deployments:
     parameters: {stage: estimate, spec_file: experiments/quick.yaml}
     work_pool:
       name: adaptigraph
+  - name: plan-stage
+    description: The plan stage of a spec (closed-loop MPPI per material, its planning section) on the cached model.
+    entrypoint: flows/sweep.py:stage
+    parameters: {stage: plan, spec_file: experiments/quick-two.yaml}
+    work_pool:
+      name: adaptigraph
   - name: discover-stage
     description: The discover stage of a spec (its discovery.measurements) on the cached model.
     entrypoint: flows/sweep.py:stage
@@ -71,6 +77,11 @@ deployments:
   - name: estimate
     description: Few-shot property estimation of every object in a measurement file.
     entrypoint: flows/estimation.py:estimate
+    work_pool:
+      name: adaptigraph
+  - name: plan
+    description: Closed-loop MPPI planning with a model adapted to each object (pass model, material, task).
+    entrypoint: flows/planning.py:plan
     work_pool:
       name: adaptigraph
   - name: demo

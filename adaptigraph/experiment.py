@@ -22,10 +22,10 @@ from pydantic import (
     model_validator,
 )
 
-Stage = Literal["generate", "train", "evaluate", "estimate", "discover"]
-STAGES: tuple[str, ...] = ("generate", "train", "evaluate", "estimate", "discover")
+Stage = Literal["generate", "train", "evaluate", "estimate", "discover", "plan"]
+STAGES: tuple[str, ...] = ("generate", "train", "evaluate", "estimate", "discover", "plan")
 UPSTREAM: dict[str, tuple[str, ...]] = {"generate": (), "train": ("generate",), "evaluate": ("train",),
-                                        "estimate": ("train",), "discover": ("train",)}
+                                        "estimate": ("train",), "discover": ("train",), "plan": ("train",)}
 
 
 class SpecError(ValueError):
@@ -98,6 +98,15 @@ class Estimation(_Strict):
     trials: int = Field(50, ge=2, le=10_000, description="objective evaluations per object")
 
 
+class Planning(_Strict):
+    tasks: dict[str, str] = Field(default={}, description="the task planned per material (default: the first "
+                                  "the registry declares for it)")
+    episodes: int = Field(20, ge=1, le=10_000, description="objects per material, each with its own target")
+    steps: int = Field(10, ge=1, le=100, description="pushes at most per episode")
+    samples: int = Field(128, ge=2, le=100_000, description="pushes per MPPI iteration")
+    interactions: int = Field(3, ge=0, le=100, description="curiosity pushes φ is estimated from")
+
+
 class Measurement(_Strict):
     path: str = Field(description="an episode file (relative paths are taken from the spec's folder)")
     control: str | None = Field(None, description="a control recording of the same rig, nothing changed: the "
@@ -137,6 +146,7 @@ class ExperimentSpec(_Strict):
     training: Training = Training()
     estimation: Estimation = Estimation()
     discovery: Discovery = Discovery()
+    planning: Planning = Planning()
     cluster: Cluster = Cluster()
 
     @field_validator("seeds")
@@ -174,7 +184,23 @@ class ExperimentSpec(_Strict):
                 raise ValueError(f"stages: {stage!r} needs {', '.join(missing)}")
         if "discover" in self.stages and not self.discovery.measurements:
             raise ValueError("stages: 'discover' needs discovery.measurements")
+        for name, task in self.planning.tasks.items():
+            if name not in self.materials:
+                raise ValueError(f"planning.tasks.{name}: not one of the spec's materials ({', '.join(self.materials)})")
+            if task not in declared[name].tasks:
+                raise ValueError(f"planning.tasks.{name}: material {name!r} declares no task {task!r} "
+                                 f"(its tasks: {', '.join(declared[name].tasks) or 'none'})")
+        if "plan" in self.stages:
+            bare = [m for m in self.materials if not declared[m].tasks]
+            if bare:
+                raise ValueError(f"stages: 'plan' needs a task for every material; {', '.join(bare)} declares none")
         return self
+
+    def task_of(self, material: str) -> str:
+        """The planning task of `material`: the spec's, else the first its registry entry declares."""
+        from registry import get_material
+
+        return self.planning.tasks.get(material) or next(iter(get_material(material).tasks))
 
 
 def _one_line(err: ValidationError) -> str:

@@ -116,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", required=True, help="an experiment spec (YAML), e.g. experiments/quick.yaml")
     p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")
     p = add("run", cmd_sweep, "one stage of an experiment spec; its upstream stages come from the cache")
-    p.add_argument("stage", choices=["generate", "train", "evaluate", "estimate", "discover"])
+    p.add_argument("stage", choices=["generate", "train", "evaluate", "estimate", "discover", "plan"])
     p.add_argument("--spec", required=True, help="an experiment spec (YAML)")
     p.add_argument("--refresh", action="append", metavar="STAGE", help="rerun STAGE and what depends on it")
     p = add("runs", cmd_runs, "MLflow runs: compare two runs' settings and metrics (printed and plotted)")

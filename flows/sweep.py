@@ -42,6 +42,7 @@ STAGE_TASKS = {
     "estimate": {"held_out_objects", "estimate_properties"},
     "discover": {"null_comparison", "compare_measurements", "null_probe", "control_probe", "probe_measurements",
                  "diagnose_measurements"},
+    "plan": {"plan_episodes"},
 }
 
 
@@ -191,6 +192,18 @@ def _group_seed(spec: ExperimentSpec, materials: list[str], seed: int, stages: l
         out["discover"] = {}
         for material in materials:
             out["discover"].update(_discover(spec, material, ours["model_uri"], seed, tracking, lineage))
+    if "plan" in stages:
+        from flows.planning import plan_with
+
+        p, plans = spec.planning, {}
+        for material in materials:
+            task = spec.task_of(material)
+            result, hit = plan_with(ours["model_uri"], material, task, p.episodes, seed, p.samples, p.steps,
+                                    p.interactions, tracking)
+            lineage.record(f"plan.{material}" if several else "plan", result["run_id"], hit)
+            plans[material] = {"task": task, "threshold": result["threshold"], "run_id": result["run_id"],
+                               "results": result["results"], "methods": result["summary"], "cache_hit": hit}
+        out["plan"] = plans if several else plans[materials[0]]
     return out
 
 

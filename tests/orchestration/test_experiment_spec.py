@@ -30,7 +30,9 @@ def test_the_shipped_examples_validate():
     ({"materials": ["rope", "ropes"]}, "materials", "unknown material 'ropes' (declared: box, rope)"),
     ({"profile": "huge"}, "profile", "has no profile 'huge'"),
     ({"training": {"epoch": 3}}, "training.epoch", "unknown key"),
-    ({"planning": {}}, "planning", "unknown key"),
+    ({"planning": {"episode": 3}}, "planning.episode", "unknown key"),
+    ({"planning": {"tasks": {"rope": "fold"}}}, "planning.tasks.rope", "declares no task 'fold' (its tasks: straighten)"),
+    ({"planning": {"tasks": {"box": "push_to_pose"}}}, "planning.tasks.box", "not one of the spec's materials"),
     ({"training": {"epochs": 0}}, "training.epochs", "greater than or equal to 1"),
     ({"estimation": {"trials": 1}}, "estimation.trials", "greater than or equal to 2"),
     ({"training": {"variants": ["separate_gnn"]}}, "training.variants", "must include 'ours'"),
@@ -85,9 +87,10 @@ def test_measurement_paths_resolve_against_the_spec_folder_and_must_exist(tmp_pa
 def test_stage_graph_upstream_and_what_a_refresh_reruns():
     assert upstream_of("estimate") == ["generate", "train", "estimate"]
     assert upstream_of("generate") == ["generate"]
-    assert downstream_of(["train"]) == {"train", "evaluate", "estimate", "discover"}
+    assert downstream_of(["train"]) == {"train", "evaluate", "estimate", "discover", "plan"}
+    assert upstream_of("plan") == ["generate", "train", "plan"]
     assert downstream_of(["estimate"]) == {"estimate"}
-    assert downstream_of(["generate"]) == {"generate", "train", "evaluate", "estimate", "discover"}
+    assert downstream_of(["generate"]) == {"generate", "train", "evaluate", "estimate", "discover", "plan"}
 
 
 def test_defaults_fill_a_minimal_spec():

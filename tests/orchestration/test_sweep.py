@@ -170,3 +170,19 @@ def test_the_discover_stage_compares_each_measurement_file_under_the_sweep(first
     run = MlflowClient().get_run(compared["run_id"])
     assert run.data.tags["mlflow.parentRunId"] == result["run_id"] and run.data.tags["stage"] == "compare"
     assert compared["summary"]["rollout_chamfer"] > 0
+
+
+def test_the_plan_stage_plans_with_the_swept_model_under_the_sweep_and_reruns_from_the_cache(first, spec, tmp_path):
+    data = yaml.safe_load(Path(spec).read_text())
+    data.update({"stages": ["generate", "train", "plan"],
+                 "planning": {"episodes": 1, "steps": 1, "samples": 8, "interactions": 1}})
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(data))
+    result = run_spec(load_spec(path), ["generate", "train", "plan"])
+    planned = result["results"][KEY]["plan"]
+    assert planned["task"] == "straighten" and set(planned["methods"]) == {"adapted", "without_adaptation", "true_phi"}
+    assert f"{KEY}.plan" in result["executed"] and f"{KEY}.train.ours" not in result["executed"]  # the model: cached
+    run = MlflowClient().get_run(planned["run_id"])
+    assert run.data.tags["mlflow.parentRunId"] == result["run_id"] and run.data.tags["stage"] == "plan"
+    again = run_spec(load_spec(path), ["generate", "train", "plan"])
+    assert again["executed"] == [] and again["results"][KEY]["plan"]["methods"] == planned["methods"]
