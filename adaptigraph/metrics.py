@@ -47,3 +47,14 @@ def rate_upper_bound(events: int, trials: int, level: float = 0.95) -> float:
     if trials < 1 or not 0 <= events <= trials:
         raise ValueError(f"rate bound: {events} events in {trials} trials")
     return 1.0 if events == trials else float(beta.ppf(level, events + 1, trials - events))
+
+
+def rate_interval(events: int, trials: int, level: float = 0.95) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) two-sided `level` confidence interval of a rate seen `events` times in
+    `trials` (the two-sided companion of `rate_upper_bound`)."""
+    if trials < 1 or not 0 <= events <= trials:
+        raise ValueError(f"rate interval: {events} events in {trials} trials")
+    tail = (1.0 - level) / 2
+    low = 0.0 if events == 0 else float(beta.ppf(tail, events, trials - events + 1))
+    high = 1.0 if events == trials else float(beta.ppf(1.0 - tail, events + 1, trials - events))
+    return low, high

@@ -7,9 +7,9 @@ Each episode draws an object from the registry's ranges (seed = seed base + epis
 `--interactions` curiosity-chosen pushes, draws a target from the task's ranges, then runs the closed loop
 (plan one push with MPPI through the model, execute it in the simulator, observe, replan; at most
 `--steps` pushes) with the estimate (*adapted*), the training mean (*without adaptation*) and the true φ.
-Prints per method the success rate at the task's threshold with its Wilson 95% interval, the median final
-error, and the median error after each push with its 25-75% band; then the success-rate gap *adapted* −
-*without adaptation* at the threshold where *without adaptation* succeeds half the time, with a paired
+Prints per method the success rate at the task's threshold with its exact (Clopper-Pearson) 95% interval,
+the median final error, and the median error after each push with its 25-75% band; then the
+success-rate gap *adapted* − *without adaptation* at the threshold where *without adaptation* succeeds half the time, with a paired
 bootstrap 95% interval (the issue's target: >= 20 points, the interval above zero; adapted within 10 points
 of the true φ). Seconds per planned push and per episode. `--out DIR`: results.json and plan.png (the
 layout of the paper's planning figure: error against step, success rate against threshold).
@@ -26,17 +26,8 @@ import numpy as np
 import torch
 
 
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a rate."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(centre - half), float(centre + half)
-
-
-def paired_gap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, draws: int = 10000) -> tuple[float, float, float]:
+def paired_gap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
+               draws: int = 10000) -> tuple[float, float, float]:
     """Mean of a - b (0/1 successes of the same episodes) with a bootstrap 95% interval over episodes."""
     diff = a.astype(float) - b.astype(float)
     boots = diff[rng.integers(len(diff), size=(draws, len(diff)))].mean(axis=1)
@@ -60,6 +51,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     from adaptigraph.dynamics.io import load_model
+    from adaptigraph.metrics import rate_interval
     from adaptigraph.planning.control import METHODS, PlanConfig, plan_episode, summarize
     from adaptigraph.planning.plots import plot_summary
     from adaptigraph.planning.tasks import task_of
@@ -89,7 +81,7 @@ def main() -> None:
           f"{seconds / max(planned, 1):.2f} s per planned push (simulation included)")
     for m in METHODS:
         s = summary[m]
-        lo, hi = wilson(s["successes"], len(episodes))
+        lo, hi = rate_interval(s["successes"], len(episodes))
         s["interval"] = [lo, hi]
         print(f"  {m:19s} success {s['successes']}/{len(episodes)} = {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}], "
               f"median final {s['median_final_error']:.3g} {unit}; median by step "

@@ -77,3 +77,13 @@ def test_rate_upper_bound_is_the_exact_one_sided_binomial_bound():
     assert rate_upper_bound(5, 5) == 1.0
     with pytest.raises(ValueError, match="3 events in 2 trials"):
         rate_upper_bound(3, 2)
+
+
+def test_the_two_sided_rate_interval_is_clopper_pearsons():
+    from adaptigraph.metrics import rate_interval
+
+    low, high = rate_interval(0, 20)
+    assert low == 0.0 and high == pytest.approx(0.1684, abs=1e-4)  # 1 - 0.025 ** (1 / 20)
+    low, high = rate_interval(10, 20)
+    assert low == pytest.approx(0.2720, abs=1e-4) and high == pytest.approx(0.7280, abs=1e-4)
+    assert rate_interval(20, 20)[1] == 1.0

@@ -19,6 +19,19 @@ from sim import build_scene, push_sampler
 from sim.episode import record_push
 
 
+def simulated_object(material: Material, seed: int):
+    """The world for one object: a scene holding the object of `seed` (properties and geometry drawn from
+    the registry's ranges), the indices of its recorded particles, its properties and the generator the
+    draws came from (for what follows). The same seed gives the same object and pose."""
+    rng = np.random.default_rng(seed)
+    properties = {k: q.sample(rng) for k, q in material.properties.items()}
+    geometry = {k: q.sample(rng) for k, q in material.geometry.items()}
+    scene = build_scene(material)
+    scene.reset(geometry, material.physical_parameters(properties), rng)
+    keep = np.sort(farthest_point_indices(scene.positions(), material.particles.recorded))
+    return scene, keep, properties, rng
+
+
 def interact(model: LearnedSimulator, material: Material, seed: int, strategy: str, interactions: int,
              search: SearchConfig, curiosity: CuriosityConfig) -> list[float]:
     """Mean |normalized φ error| over the properties after each of `interactions` pushes on one object.
@@ -28,13 +41,8 @@ def interact(model: LearnedSimulator, material: Material, seed: int, strategy: s
     """
     if strategy not in ("curiosity", "random"):
         raise ValueError(f"unknown strategy {strategy!r} (curiosity | random)")
-    rng = np.random.default_rng(seed)
     info = model.config.material(material.name)
-    properties = {k: q.sample(rng) for k, q in material.properties.items()}
-    geometry = {k: q.sample(rng) for k, q in material.geometry.items()}
-    scene = build_scene(material)
-    scene.reset(geometry, material.physical_parameters(properties), rng)
-    keep = np.sort(farthest_point_indices(scene.positions(), material.particles.recorded))
+    scene, keep, properties, rng = simulated_object(material, seed)
     truth = normalize_phi(info.scales, [properties[k] for k in info.properties])
     belief = np.asarray(info.mean_phi())
     pushes, errors = [], []

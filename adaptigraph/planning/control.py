@@ -15,11 +15,11 @@ from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
 from adaptigraph.episodes import Episode
 from adaptigraph.estimation.adapt import adapt
 from adaptigraph.estimation.curiosity import CuriosityConfig, choose_push, sample_actions
+from adaptigraph.estimation.interactive import simulated_object
 from adaptigraph.estimation.search import SearchConfig
 from adaptigraph.planning.mppi import MPPIConfig, mppi
 from adaptigraph.planning.push import predict_pushes
 from adaptigraph.planning.tasks import PlanningInputError, final_error, penalties, sample_target, task_of, task_term
-from adaptigraph.pointcloud import farthest_point_indices
 from registry import Material, Task
 
 METHODS = ("adapted", "without_adaptation", "true_phi")
@@ -87,20 +87,6 @@ class PlannedEpisode:
     frames: dict[str, list[np.ndarray]]  # per method: the object after each push
 
 
-def _fresh_object(material: Material, seed: int):
-    """The world: a scene with the object of `seed` (properties and geometry drawn from the registry's
-    ranges), and the recorded particles' indices."""
-    from sim import build_scene
-
-    rng = np.random.default_rng(seed)
-    properties = {k: q.sample(rng) for k, q in material.properties.items()}
-    geometry = {k: q.sample(rng) for k, q in material.geometry.items()}
-    scene = build_scene(material)
-    scene.reset(geometry, material.physical_parameters(properties), rng)
-    keep = np.sort(farthest_point_indices(scene.positions(), material.particles.recorded))
-    return scene, keep, properties, rng
-
-
 def plan_episode(model: LearnedSimulator, material: Material, task_name: str, seed: int,
                  config: PlanConfig, methods: tuple[str, ...] = METHODS) -> PlannedEpisode:
     """One object of `seed`: `interactions` curiosity pushes, φ estimated from them, a target drawn from the
@@ -115,7 +101,7 @@ def plan_episode(model: LearnedSimulator, material: Material, task_name: str, se
         raise PlanningInputError(f"material {material.name!r}: planning pushes a one-particle tool (a stick); "
                                  f"its tool has {material.tool.particles}")
     info = model.config.material(material.name)  # a model without the material: ModelInputError naming it
-    scene, keep, truth, rng = _fresh_object(material, seed)
+    scene, keep, truth, rng = simulated_object(material, seed)
     pushes, interaction_actions, belief = [], [], np.asarray(info.mean_phi())
     for _ in range(config.interactions):
         obj = scene.positions()[keep]
@@ -138,7 +124,7 @@ def plan_episode(model: LearnedSimulator, material: Material, task_name: str, se
             "true_phi": normalize_phi(info.scales, [truth[k] for k in info.properties])}
     errors, actions, frames = {}, {}, {}
     for i, method in enumerate(methods):
-        world, _, _, _ = _fresh_object(material, seed)  # the same object (the simulator is deterministic),
+        world, _, _, _ = simulated_object(material, seed)  # the same object (the simulator is deterministic),
         for action in interaction_actions:  # brought to the same start by the same pushes
             record_push(world, action, material, keep)
         plan_rng = np.random.default_rng([seed, i])

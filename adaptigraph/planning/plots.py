@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from adaptigraph.planning.control import PlannedEpisode, errors_by_step
+from adaptigraph.planning.control import PlannedEpisode, errors_by_step, success_rates
 from registry import Task
 
 LABELS = {"adapted": "adapted", "without_adaptation": "w/o adaptation", "true_phi": "true φ"}
@@ -22,12 +22,13 @@ def plot_summary(episodes: list[PlannedEpisode], task: Task, steps: int, path: s
     by_step = errors_by_step(episodes, steps)
     top = max(float(rows[:, 0].max()) for rows in by_step.values())
     thresholds = np.linspace(0.0, max(top, 2 * task.threshold), 200)
+    rates = success_rates(episodes, thresholds)
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4))
     for method, rows in by_step.items():
         q = np.percentile(rows, [25, 50, 75], axis=0)
         a.plot(q[1], label=LABELS.get(method, method))
         a.fill_between(range(len(q[1])), q[0], q[2], alpha=0.2)
-        b.plot(thresholds, [(rows[:, -1] <= t).mean() for t in thresholds], label=LABELS.get(method, method))
+        b.plot(thresholds, rates[method], label=LABELS.get(method, method))
     a.axhline(task.threshold, color="grey", ls=":", label="threshold")
     a.set_xlabel("pushes"), a.set_ylabel(f"{task.cost} to target ({unit})"), a.legend(fontsize=8)
     b.axvline(task.threshold, color="grey", ls=":")

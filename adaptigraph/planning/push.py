@@ -68,8 +68,8 @@ def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, acti
 
     With `tool_radius` (m), a push that does not reach the object with at least one model step of travel
     left (`touches`) leaves it where it is, without a rollout: the model learned from pushes that pass
-    through objects and predicts motion for one that misses or grazes it (a planner exploits exactly that). Pushes with the same
-    number of model steps roll out together, `chunk` at a time (a chunk of pushes is one graph batch).
+    through objects and predicts motion for one that misses or grazes it (a planner exploits exactly that).
+    Pushes with the same number of model steps roll out together, `chunk` at a time (one graph batch).
     """
     info = model.config.material(material)
     height = float(obj[:, 2].mean())
@@ -95,6 +95,14 @@ def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, acti
 def start_gaps(actions: np.ndarray, obj: np.ndarray) -> np.ndarray:
     """[C] m: the distance from each push's start to the nearest object particle, in the table plane."""
     return np.min(np.linalg.norm(np.asarray(actions)[:, None, :2] - obj[None, :, :2], axis=2), axis=1)
+
+
+def within(points: np.ndarray, workspace: tuple[float, float, float, float], margin: float = 0.0) -> bool:
+    """Every point [N, >=2] lies `margin` m or more inside the workspace (x_min, x_max, y_min, y_max)."""
+    x0, x1, y0, y1 = workspace
+    p = np.asarray(points)
+    return bool(p[:, 0].min() >= x0 + margin and p[:, 0].max() <= x1 - margin
+                and p[:, 1].min() >= y0 + margin and p[:, 1].max() <= y1 - margin)
 
 
 def outside(states: torch.Tensor, workspace: tuple[float, float, float, float]) -> np.ndarray:

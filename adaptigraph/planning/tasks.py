@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial.distance import pdist, squareform
 
 from adaptigraph.metrics import chamfer, mse
-from adaptigraph.planning.push import outside, start_gaps
+from adaptigraph.planning.push import outside, start_gaps, within
 from registry import RegistryError, Task
 
 PENALTY = 1.0  # added per violated rule: more than any task term a push can change (m, m^2)
@@ -66,13 +66,11 @@ def target_state(task: Task, obj: np.ndarray, move: np.ndarray, turn: float) -> 
 def sample_target(task: Task, obj: np.ndarray, workspace: tuple[float, float, float, float],
                   rng: np.random.Generator, tries: int = 200) -> np.ndarray:
     """A target drawn from the task's `move` and `turn` ranges that lies `MARGIN` inside the workspace."""
-    x0, x1, y0, y1 = workspace
     for _ in range(tries):
         heading = rng.uniform(0, 2 * np.pi)
         move = rng.uniform(*task.move) * np.array([np.cos(heading), np.sin(heading)])
         target = target_state(task, obj, move, rng.uniform(*task.turn))
-        if (target[:, 0].min() >= x0 + MARGIN and target[:, 0].max() <= x1 - MARGIN
-                and target[:, 1].min() >= y0 + MARGIN and target[:, 1].max() <= y1 - MARGIN):
+        if within(target, workspace, MARGIN):
             return target
     raise PlanningInputError(f"no target of the task within {MARGIN * 100:.0f} cm of the workspace {list(workspace)} "
                              f"after {tries} draws (move {list(task.move)} m, turn {list(task.turn)} rad)")
@@ -80,9 +78,8 @@ def sample_target(task: Task, obj: np.ndarray, workspace: tuple[float, float, fl
 
 def check_target(target: np.ndarray, workspace: tuple[float, float, float, float], where: str = "target") -> None:
     """A user's target must lie inside the workspace (x_min, x_max, y_min, y_max)."""
-    x0, x1, y0, y1 = workspace
     t = np.asarray(target)
-    if not (t[:, 0].min() >= x0 and t[:, 0].max() <= x1 and t[:, 1].min() >= y0 and t[:, 1].max() <= y1):
+    if not within(t, workspace):
         raise PlanningInputError(f"{where}: spans x [{t[:, 0].min():.3f}, {t[:, 0].max():.3f}] y [{t[:, 1].min():.3f}, "
                                  f"{t[:, 1].max():.3f}] m, outside the workspace {list(workspace)}")
 
@@ -108,7 +105,7 @@ def task_term(task: Task, states: torch.Tensor, target: np.ndarray) -> np.ndarra
 def penalties(task: Task, states: torch.Tensor, actions: np.ndarray, obj: np.ndarray,
               workspace: tuple[float, float, float, float]) -> np.ndarray:
     """[C] PENALTY per violated rule: a particle leaves the workspace; the push starts within d_min."""
-    starts_close = start_gaps(actions, obj) < task.min_distance if task.min_distance > 0 else np.zeros(len(actions), bool)
+    starts_close = start_gaps(actions, obj) < task.min_distance  # never with d_min 0: a gap is >= 0
     return PENALTY * (outside(states, workspace).astype(float) + starts_close)
 
 
