@@ -10,8 +10,8 @@ Each episode draws an object from the registry's ranges (seed = seed base + epis
 Prints per method the success rate at the task's threshold with its exact (Clopper-Pearson) 95% interval,
 the median final error, and the median error after each push with its 25-75% band; then the
 success-rate gap *adapted* − *without adaptation* at the threshold where *without adaptation* succeeds
-half the time, with a paired bootstrap 95% interval (the issue's target: >= 20 points, the interval above zero; adapted within 10 points
-of the true φ). Seconds per planned push and per episode. `--out DIR`: results.json and plan.png (the
+half the time, with a paired bootstrap 95% interval (the issue's target: >= 20 points, the interval
+above zero; adapted within 10 points of the true φ). Seconds per planned push and per episode. `--out DIR`: results.json and plan.png (the
 layout of the paper's planning figure: error against step, success rate against threshold).
 """
 
