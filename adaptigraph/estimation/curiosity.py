@@ -13,7 +13,8 @@ import torch
 
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.metrics import chamfer
-from adaptigraph.planning.push import outside, predict_pushes, start_gaps
+from adaptigraph.planning.mppi import MPPIConfig
+from adaptigraph.planning.push import outside, predict_pushes, search_push, start_gaps
 
 PENALTY = 1.0  # m of Chamfer: outweighs any displacement a push can cause
 
@@ -21,9 +22,9 @@ PENALTY = 1.0  # m of Chamfer: outweighs any displacement a push can cause
 @dataclass(frozen=True)
 class CuriosityConfig:
     samples: int = 64  # candidate pushes per MPPI iteration (hundreds, not 20 000, on a CPU)
-    iterations: int = 2  # MPPI refinements after the first uniform sampling
-    temperature: float = 0.01  # m, MPPI softmax temperature on the score
-    noise: float = 0.03  # m, std of MPPI perturbations of push end points
+    iterations: int = 2  # MPPI updates after the first sampling of pushes aimed at the object
+    temperature: float = 0.05  # MPPI lambda on the batch-normalized scores (planning.mppi.weights)
+    noise: float = 0.03  # m, std of MPPI perturbations of a push's start and end
     min_distance: float = 0.02  # m, d_min: the tool may not start closer than this to the object
     seed: int = 0
 
@@ -59,14 +60,8 @@ def choose_push(model: LearnedSimulator, material: str, obj: np.ndarray, unit_ph
     workspace and push_length come from the material's registry entry (`interaction`); `shape` is the
     tool's (`planning.push.tool_path`; default a stick).
     """
-    actions = sample_actions(obj, config.samples, push_length, rng)
-    scores = score(model, material, obj, actions, unit_phi, workspace, config, shape)
-    best, best_score = actions[np.argmax(scores)], scores.max()
-    for _ in range(config.iterations):
-        weights = np.exp((scores - scores.max()) / config.temperature)
-        mean = (weights / weights.sum()) @ actions
-        actions = mean + rng.normal(scale=config.noise, size=(config.samples, 4))
-        scores = score(model, material, obj, actions, unit_phi, workspace, config, shape)
-        if scores.max() > best_score:
-            best, best_score = actions[np.argmax(scores)], scores.max()
-    return best
+    cost = lambda actions: -score(model, material, obj, actions, unit_phi, workspace, config, shape)  # noqa: E731
+    action, _ = search_push(cost, sample_actions(obj, config.samples, push_length, rng), workspace, push_length,
+                            config.noise, MPPIConfig(samples=config.samples, iterations=config.iterations,
+                                                     temperature=config.temperature), rng)
+    return action

@@ -17,8 +17,8 @@ from adaptigraph.estimation.adapt import adapt
 from adaptigraph.estimation.curiosity import CuriosityConfig, choose_push, sample_actions
 from adaptigraph.estimation.interactive import simulated_object
 from adaptigraph.estimation.search import SearchConfig
-from adaptigraph.planning.mppi import MPPIConfig, mppi
-from adaptigraph.planning.push import predict_pushes
+from adaptigraph.planning.mppi import MPPIConfig
+from adaptigraph.planning.push import predict_pushes, search_push
 from adaptigraph.planning.tasks import PlanningInputError, final_error, penalties, sample_target, task_of, task_term
 from registry import Material, Task
 
@@ -37,16 +37,6 @@ class PlanConfig:
     curiosity: CuriosityConfig = field(default_factory=CuriosityConfig)
 
 
-def limit_length(actions: np.ndarray, push_length: tuple[float, float]) -> np.ndarray:
-    """[C, 4] pushes whose length is clipped into `push_length` (m), start and direction kept."""
-    actions = np.array(actions, np.float64)
-    delta = actions[:, 2:] - actions[:, :2]
-    length = np.linalg.norm(delta, axis=1, keepdims=True)
-    direction = np.where(length > 1e-9, delta / np.maximum(length, 1e-9), [[1.0, 0.0]])
-    actions[:, 2:] = actions[:, :2] + direction * np.clip(length, *push_length)
-    return actions
-
-
 def push_costs(model: LearnedSimulator, material: Material, task: Task, obj: np.ndarray, target: np.ndarray,
                unit_phi: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """[C] task term of each push's predicted outcome plus the penalties (the paper's planning cost)."""
@@ -59,20 +49,13 @@ def plan_push(model: LearnedSimulator, material: Material, task: Task, obj: np.n
               warm: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """The next push [x0, y0, x1, y1] (m) and its predicted cost: the best of `samples` pushes aimed at the
     object (and `warm`, the last plan, when given) starts MPPI over the push's start and end."""
-    push_length = material.interaction.push_length
-    cost = lambda seqs: push_costs(model, material, task, obj, target, unit_phi,  # noqa: E731
-                                   limit_length(seqs[:, 0], push_length))
-    seeds = sample_actions(obj, config.samples, push_length, rng)
+    cost = lambda actions: push_costs(model, material, task, obj, target, unit_phi, actions)  # noqa: E731
+    seeds = sample_actions(obj, config.samples, material.interaction.push_length, rng)
     if warm is not None:
         seeds = np.concatenate([seeds, np.asarray(warm, np.float64)[None]])
-    first = cost(seeds[:, None])
-    start = seeds[int(np.argmin(first))]
-    x0, x1, y0, y1 = material.interaction.workspace
-    low, high = np.array([x0, y0, x0, y0]), np.array([x1, y1, x1, y1])
-    result = mppi(cost, start[None], low, high, np.full(4, config.noise),
-                  MPPIConfig(samples=config.samples, iterations=config.iterations, temperature=config.temperature),
-                  rng)
-    return limit_length(result.best, push_length)[0], result.best_cost  # the start is MPPI's first sample
+    return search_push(cost, seeds, material.interaction.workspace, material.interaction.push_length, config.noise,
+                       MPPIConfig(samples=config.samples, iterations=config.iterations,
+                                  temperature=config.temperature), rng)
 
 
 @dataclass

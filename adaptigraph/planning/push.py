@@ -1,10 +1,13 @@
 """A push as an action, and the learned model's prediction of where candidate pushes leave the object.
 
 An action is [x0, y0, x1, y1] (m): the tool's centre moves in a straight line at the table height of the
-object's top from (x0, y0) to (x1, y1). Curiosity and planning score candidates through `predict_pushes`.
+object's top from (x0, y0) to (x1, y1). Curiosity and planning score candidates through `predict_pushes` and
+search for the best one with `search_push` (MPPI over the push's start and end).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -12,6 +15,7 @@ import torch
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.dynamics.steps import PushSteps
 from adaptigraph.dynamics.windows import start_state
+from adaptigraph.planning.mppi import MPPIConfig, mppi
 
 
 def tool_path(action: np.ndarray, travel: float, height: float, shape: np.ndarray | None = None) -> np.ndarray:
@@ -110,3 +114,29 @@ def outside(states: torch.Tensor, workspace: tuple[float, float, float, float]) 
     x0, x1, y0, y1 = workspace
     off = (states[..., 0] < x0) | (states[..., 0] > x1) | (states[..., 1] < y0) | (states[..., 1] > y1)
     return off.any(dim=1).numpy()
+
+
+def limit_length(actions: np.ndarray, push_length: tuple[float, float]) -> np.ndarray:
+    """[C, 4] pushes whose length is clipped into `push_length` (m), start and direction kept."""
+    actions = np.array(actions, np.float64)
+    delta = actions[:, 2:] - actions[:, :2]
+    length = np.linalg.norm(delta, axis=1, keepdims=True)
+    direction = np.where(length > 1e-9, delta / np.maximum(length, 1e-9), [[1.0, 0.0]])
+    actions[:, 2:] = actions[:, :2] + direction * np.clip(length, *push_length)
+    return actions
+
+
+def search_push(cost: Callable[[np.ndarray], np.ndarray], seeds: np.ndarray,
+                workspace: tuple[float, float, float, float], push_length: tuple[float, float], noise: float,
+                config: MPPIConfig, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """The push [x0, y0, x1, y1] (m) of lowest `cost` ([C, 4] pushes -> [C]) and that cost: the best of the
+    candidate pushes `seeds` [C, 4] starts MPPI (a horizon of one push) over its start and end, with `noise`
+    m of perturbation, both ends kept in the workspace and every length in `push_length`."""
+    seeds = limit_length(seeds, push_length)
+    first = np.asarray(cost(seeds), np.float64)
+    start = seeds[int(np.argmin(np.where(np.isfinite(first), first, np.inf)))]
+    x0, x1, y0, y1 = workspace
+    low, high = np.array([x0, y0, x0, y0]), np.array([x1, y1, x1, y1])
+    result = mppi(lambda seqs: cost(limit_length(seqs[:, 0], push_length)), start[None], low, high,
+                  np.full(4, noise), config, rng)
+    return limit_length(result.best, push_length)[0], result.best_cost  # the start is MPPI's first sample

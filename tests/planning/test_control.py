@@ -7,8 +7,9 @@ import torch
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.estimation.curiosity import CuriosityConfig
 from adaptigraph.estimation.search import SearchConfig
-from adaptigraph.planning.control import (METHODS, PlanConfig, errors_by_step, limit_length, plan_episode, plan_push,
-                                          success_rates)
+from adaptigraph.planning.control import METHODS, PlanConfig, errors_by_step, plan_episode, plan_push, success_rates
+from adaptigraph.planning.mppi import MPPIConfig
+from adaptigraph.planning.push import limit_length, search_push
 from adaptigraph.planning.tasks import PlanningInputError, task_of
 from registry import get_material
 from tests.fixtures.dynamics import tiny_config
@@ -28,6 +29,18 @@ def test_push_lengths_are_clipped_into_the_registry_range():
     actions = limit_length(np.array([[0, 0, 0.5, 0], [0, 0, 0, 0.01], [0, 0, 0.1, 0]]), (0.08, 0.15))
     assert np.allclose(np.linalg.norm(actions[:, 2:] - actions[:, :2], axis=1), [0.15, 0.08, 0.1])
     assert np.allclose(actions[1, 2:], [0, 0.08])  # direction kept
+
+
+def test_the_push_search_improves_on_its_seeds_within_the_workspace_and_the_length_range():
+    """A push whose end should land on a point the seeds miss: MPPI moves there, ends inside the table."""
+    workspace, lengths, goal = (-0.35, 0.35, -0.225, 0.225), (0.08, 0.15), np.array([0.2, 0.1])
+    cost = lambda a: np.linalg.norm(a[:, 2:] - goal, axis=1)  # noqa: E731
+    seeds = np.array([[-0.3, -0.2, -0.3, 0.0], [-0.2, -0.2, -0.1, -0.2]])
+    action, best = search_push(cost, seeds, workspace, lengths, 0.05, MPPIConfig(samples=64, iterations=6),
+                               np.random.default_rng(0))
+    assert best == pytest.approx(cost(action[None])[0]) and best < 0.5 * cost(seeds).min()
+    assert lengths[0] - 1e-9 <= np.linalg.norm(action[2:] - action[:2]) <= lengths[1] + 1e-9
+    assert -0.35 <= action[[0, 2]].min() and action[[0, 2]].max() <= 0.35 and -0.225 <= action[[1, 3]].min()
 
 
 def test_a_planned_push_starts_clear_of_the_object_and_lowers_the_planning_cost(model):
