@@ -57,6 +57,15 @@ def towards_better(points: dict[float, float], step: float) -> float:
     return xs[i] + float(np.sign(to - xs[i])) * min(step, 0.5 * abs(to - xs[i]))
 
 
+def simulator_parameters(material: Material, phi_unit: np.ndarray,
+                         effects: dict[str, float] | None = None) -> dict[str, float]:
+    """The simulator's parameters of one object: normalized φ (the registry's property order) in registry
+    units, within the properties' bounds, and `effects`."""
+    values = {name: float(np.clip(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"), *q.bounds))
+              for (name, q), u in zip(material.properties.items(), phi_unit)}
+    return material.physical_parameters(values, effects)
+
+
 class PhysicsFit:
     """Searches over φ per object and effect values, on one set of episodes.
 
@@ -75,10 +84,8 @@ class PhysicsFit:
         self.joint = 1 < len(self.props) and len(grid) ** len(self.props) <= JOINT_GRID  # the product grid is searched
 
     def params(self, phi_unit: np.ndarray, effects: dict[str, float] | None = None) -> dict[str, float]:
-        """The simulator's parameters of one object: normalized φ in registry units (within bounds) and `effects`."""
-        values = {name: float(np.clip(from_unit(u, q.range[0], q.range[1], q.sampling == "log_uniform"), *q.bounds))
-                  for (name, q), u in zip(self.props, phi_unit)}
-        return self.material.physical_parameters(values, effects)
+        """The simulator's parameters of one object (`simulator_parameters`)."""
+        return simulator_parameters(self.material, phi_unit, effects)
 
     def properties(self, phi: np.ndarray) -> list[dict[str, float]]:
         """Per object its φ in registry units."""
