@@ -1,7 +1,8 @@
 """Benchmark: closed-loop MPPI planning with the adapted model, against the unadapted model and the true φ.
 
     python bench/bench_plan.py --model MODEL --material M --task T [--episodes 20] [--seed-base 610000]
-                               [--steps 10] [--interactions 3] [--samples 128] [--iterations 3] [--out DIR]
+                               [--steps 10] [--interactions 3] [--samples 128] [--iterations 3] [--simulator]
+                               [--out DIR]
 
 Each episode draws an object from the registry's ranges (seed = seed base + episode), estimates φ from
 `--interactions` curiosity-chosen pushes, draws a target from the task's ranges, then runs the closed loop
@@ -11,8 +12,13 @@ Prints per method the success rate at the task's threshold with its exact (Clopp
 the median final error, and the median error after each push with its 25-75% band; then the
 success-rate gap *adapted* − *without adaptation* at the threshold where *without adaptation* succeeds
 half the time, with a paired bootstrap 95% interval (the issue's target: >= 20 points, the interval
-above zero; adapted within 10 points of the true φ). Seconds per planned push and per episode. `--out DIR`: results.json and plan.png (the
-layout of the paper's planning figure: error against step, success rate against threshold).
+above zero; adapted within 10 points of the true φ). Seconds per planned push and per episode, per method.
+`--speed N` only times N planning steps instead (one push planned from each of N objects' start, with
+`--samples` and `--iterations`: samples x (iterations + 1) push rollouts a step; the target: >= 1000 rollouts
+in <= 10 s for rope). `--simulator` adds the paper's simulator-based baseline: φ fitted by replaying the interactions in the
+simulator (the same Optuna search), then every push planned with the simulator as the model (the same MPPI
+budget). `--out DIR`: results.json and plan.png (the layout of the paper's planning figure: error against
+step, success rate against threshold).
 """
 
 from __future__ import annotations
@@ -34,6 +40,29 @@ def paired_gap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
     return float(diff.mean()), float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
 
 
+def time_steps(model, material, task, config, args) -> None:
+    """Seconds of one planning step (plan_push with the model at its training-mean φ) on `--speed` objects."""
+    from adaptigraph.estimation.interactive import simulated_object
+    from adaptigraph.planning.control import learned, plan_push
+    from adaptigraph.planning.tasks import sample_target
+
+    info = model.config.material(material.name)
+    predict = learned(model, material, np.asarray(info.mean_phi()))
+    rollouts = config.samples * (config.iterations + 1)
+    times = []
+    for i in range(args.speed):
+        scene, keep, _, rng = simulated_object(material, args.seed_base + i)
+        obj = scene.positions()[keep].astype(np.float64)
+        target = sample_target(task, obj, material.interaction.workspace, rng)
+        t = time.perf_counter()
+        plan_push(predict, material, task, obj, target, config, rng)
+        times.append(time.perf_counter() - t)
+        print(f"step {i + 1}/{args.speed}: {times[-1]:.2f} s", flush=True)
+    print(f"{material.name} {args.task}: one planning step of {rollouts} push rollouts ({config.samples} samples x "
+          f"({config.iterations} MPPI iterations + the seeds)), {args.threads} threads: median {np.median(times):.2f} s, "
+          f"max {max(times):.2f} s over {len(times)} objects")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True)
@@ -45,6 +74,9 @@ def main() -> None:
     parser.add_argument("--interactions", type=int, default=3)
     parser.add_argument("--samples", type=int, default=128)
     parser.add_argument("--iterations", type=int, default=3)
+    parser.add_argument("--speed", type=int, default=0, help="only time this many planning steps")
+    parser.add_argument("--simulator", action="store_true", help="add the simulator-based baseline")
+    parser.add_argument("--workers", type=int, default=2, help="simulator processes of the simulator baseline")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", help="folder for results.json and plan.png")
     args = parser.parse_args()
@@ -52,7 +84,7 @@ def main() -> None:
 
     from adaptigraph.dynamics.io import load_model
     from adaptigraph.metrics import rate_interval
-    from adaptigraph.planning.control import METHODS, PlanConfig, plan_episode, summarize
+    from adaptigraph.planning.control import BASELINES, METHODS, PlanConfig, plan_episode, summarize
     from adaptigraph.planning.plots import plot_summary
     from adaptigraph.planning.tasks import task_of
     from registry import get_material
@@ -61,31 +93,41 @@ def main() -> None:
     material = get_material(args.material)
     task = task_of(material, args.task)
     config = PlanConfig(samples=args.samples, iterations=args.iterations, steps=args.steps,
-                        interactions=args.interactions)
+                        interactions=args.interactions, workers=args.workers)
+    methods = METHODS + (BASELINES if args.simulator else ())
+    if args.speed:
+        time_steps(model, material, task, config, args)
+        return
     episodes, started = [], time.perf_counter()
     for i in range(args.episodes):
         t = time.perf_counter()
-        e = plan_episode(model, material, args.task, args.seed_base + i, config)
+        e = plan_episode(model, material, args.task, args.seed_base + i, config, methods)
         episodes.append(e)
         pushes = sum(len(a) for a in e.actions.values())
         print(f"episode {i + 1}/{args.episodes} (seed {args.seed_base + i}): "
-              + ", ".join(f"{m} {e.errors[m][0]:.3g} -> {e.errors[m][-1]:.3g} in {len(e.actions[m])}" for m in METHODS)
+              + ", ".join(f"{m} {e.errors[m][0]:.3g} -> {e.errors[m][-1]:.3g} in {len(e.actions[m])}" for m in methods)
               + f" | {time.perf_counter() - t:.0f} s, {pushes} planned pushes", flush=True)
     seconds = time.perf_counter() - started
     planned = sum(len(a) for e in episodes for a in e.actions.values())
-    final = {m: np.array([e.errors[m][-1] for e in episodes]) for m in METHODS}
+    final = {m: np.array([e.errors[m][-1] for e in episodes]) for m in methods}
     summary = summarize(episodes, task, args.steps)
     unit = "m" if task.cost == "chamfer" else "m^2"
     print(f"\n{args.material} {args.task}: {len(episodes)} episodes, seed base {args.seed_base}; threshold "
           f"{task.threshold:g} {unit}; {seconds / len(episodes):.0f} s per episode, "
           f"{seconds / max(planned, 1):.2f} s per planned push (simulation included)")
-    for m in METHODS:
+    for m in methods:
         s = summary[m]
         lo, hi = rate_interval(s["successes"], len(episodes))
         s["interval"] = [lo, hi]
+        s["seconds_per_push"] = (sum(e.seconds[m] for e in episodes)
+                                 / max(1, sum(len(e.actions[m]) for e in episodes)))
         print(f"  {m:19s} success {s['successes']}/{len(episodes)} = {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}], "
-              f"median final {s['median_final_error']:.3g} {unit}; median by step "
+              f"median final {s['median_final_error']:.3g} {unit}, {s['seconds_per_push']:.1f} s per push; median by step "
               + " ".join(f"{v:.3g}" for v in s["errors_by_step"]["median"]))
+    for key, label in (("estimation", "learned-model adaptation"), ("simulator_estimation", "simulator-based adaptation")):
+        if all(key in e.seconds for e in episodes):
+            summary[key + "_seconds"] = float(np.mean([e.seconds[key] for e in episodes]))
+            print(f"  {label}: {summary[key + '_seconds']:.1f} s per object ({args.interactions} interactions)")
     half = float(np.median(final["without_adaptation"]))  # w/o adaptation succeeds on half the episodes here
     rng = np.random.default_rng(0)
     gap = paired_gap(final["adapted"] <= half, final["without_adaptation"] <= half, rng)

@@ -2,7 +2,8 @@
 
 An action is [x0, y0, x1, y1] (m): the tool's centre moves in a straight line at the table height of the
 object's top from (x0, y0) to (x1, y1). Curiosity and planning score candidates through `predict_pushes` and
-search for the best one with `search_push` (MPPI over the push's start and end).
+search for the best one with `search_push` (MPPI over the push's start and end); `simulate_pushes` predicts
+them with the material's simulator instead (the simulator-based baseline).
 """
 
 from __future__ import annotations
@@ -94,6 +95,29 @@ def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, acti
                 final = model.rollout(state, tools)[-1].reshape(len(part), len(obj), 3)
                 out[part] = final.to("cpu", torch.float64)
     return out
+
+
+def simulate_pushes(material, params: dict[str, float], replays, obj: np.ndarray, actions: np.ndarray,
+                    keep: np.ndarray | None = None) -> torch.Tensor:
+    """[C, N', 3] float64: the object `obj` [N, 3] (m) after each push of `actions` [C, 4] as the material's
+    simulator plays it with `params` (`replays`: an open `sim.replay.Replays`): the object placed at rest through
+    `obj`, the tool at the registry's first push speed, then the settling time. N' is the simulator's particle
+    count, or the particles `keep` of it (those a world of the same simulator records)."""
+    from adaptigraph.episodes import Push
+
+    interaction = material.interaction
+    speed, height = interaction.push_speed(0), float(np.mean(obj[:, 2]))
+    jobs = []
+    for action in np.asarray(actions, np.float64):
+        travel = float(np.linalg.norm(action[2:] - action[:2]))
+        moving = max(travel / speed, 1e-6)
+        tool = np.array([[[*action[:2], height]], [[*action[2:], height]], [[*action[2:], height]]], np.float32)
+        push = Push(object=np.repeat(np.asarray(obj, np.float32)[None], 3, axis=0), tool=tool,
+                    time=np.array([0.0, moving, moving + interaction.settle_time], np.float32),
+                    action=action.astype(np.float32), correspondence=True)
+        jobs.append((push, params, material.tool.radius, None))
+    finals = np.stack([f[-1] for f in replays.run(jobs)])
+    return torch.from_numpy(finals if keep is None else finals[:, keep]).to(torch.float64)
 
 
 def start_gaps(actions: np.ndarray, obj: np.ndarray) -> np.ndarray:

@@ -7,7 +7,8 @@ import torch
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.estimation.curiosity import CuriosityConfig
 from adaptigraph.estimation.search import SearchConfig
-from adaptigraph.planning.control import METHODS, PlanConfig, errors_by_step, plan_episode, plan_push, success_rates
+from adaptigraph.planning.control import (METHODS, PlanConfig, errors_by_step, learned, plan_episode, plan_push,
+                                          success_rates)
 from adaptigraph.planning.mppi import MPPIConfig
 from adaptigraph.planning.push import limit_length, search_push
 from adaptigraph.planning.tasks import PlanningInputError, task_of
@@ -49,7 +50,8 @@ def test_a_planned_push_starts_clear_of_the_object_and_lowers_the_planning_cost(
     target = obj.copy()
     target[:, 1] += 0.05
     task = task_of(ROPE, "straighten")
-    action, cost = plan_push(model, ROPE, task, obj, target, np.array([0.5]), SMALL, np.random.default_rng(0))
+    action, cost = plan_push(learned(model, ROPE, np.array([0.5])), ROPE, task, obj, target, SMALL,
+                             np.random.default_rng(0))
     assert np.min(np.linalg.norm(obj[:, :2] - action[:2], axis=1)) >= task.min_distance
     assert cost < 1.0  # no penalty: inside the workspace and clear of the rope
 
@@ -81,3 +83,46 @@ def test_a_model_without_the_material_or_a_tool_of_several_particles_is_refused(
         plan_episode(model, get_material("box"), "push_to_pose", seed=0, config=SMALL)
     with pytest.raises(PlanningInputError, match="unknown planning method"):
         plan_episode(model, ROPE, "straighten", seed=0, config=SMALL, methods=("oracle",))
+
+
+def box_model():
+    from adaptigraph.dynamics.config import MaterialInfo, ModelConfig
+
+    torch.manual_seed(0)
+    return LearnedSimulator(ModelConfig(materials=(MaterialInfo.from_registry(get_material("box")),), hidden=16,
+                                        propagation_steps=1, mlp_layers=1)).eval()
+
+
+def test_the_simulator_predicts_what_the_world_then_does_with_the_same_properties():
+    """A box pushed by the world and the same push predicted by its simulator from the observed particles."""
+    from adaptigraph.estimation.interactive import simulated_object
+    from adaptigraph.planning.push import simulate_pushes
+    from sim.episode import record_push
+    from sim.replay import Replays
+
+    box = get_material("box")
+    scene, keep, truth, _ = simulated_object(box, 7)
+    obj = scene.positions()[keep].astype(np.float64)
+    centre = obj[:, :2].mean(axis=0)
+    through = np.array([*(centre - [0.12, 0.0]), *(centre + [0.02, 0.0])])  # 14 cm along +x through the centre
+    miss = np.array([*(centre + [0.0, 0.3]), *(centre + [0.1, 0.3])])  # 30 cm to the side
+    with Replays(box) as replays:
+        predicted = simulate_pushes(box, box.physical_parameters(truth), replays, obj, np.stack([through, miss]),
+                                    keep).numpy()
+    moved = record_push(scene, through, box, keep).object[-1]
+    assert predicted.shape == (2,) + obj.shape
+    assert np.abs(predicted[1] - obj).max() < 1e-3  # a push that misses leaves the box where it is
+    assert np.linalg.norm(moved[:, :2].mean(0) - centre) > 0.01  # the world's box moved ...
+    assert np.abs(predicted[0] - moved).max() < 2e-3  # ... where the simulator said it would
+
+
+def test_the_simulator_baseline_fits_its_properties_then_plans_with_the_simulator():
+    config = PlanConfig(samples=6, iterations=1, steps=1, interactions=1, workers=1,
+                        search=SearchConfig(trials=6, startup=0, sampler="random", grid_many=2),
+                        curiosity=CuriosityConfig(samples=6, iterations=1))
+    episode = plan_episode(box_model(), get_material("box"), "push_to_pose", seed=3, config=config,
+                           methods=("adapted", "simulator"))
+    assert set(episode.errors) == {"adapted", "simulator"}
+    assert np.allclose(episode.frames["simulator"][0], episode.frames["adapted"][0])
+    assert len(episode.actions["simulator"]) == len(episode.errors["simulator"]) - 1 <= 1
+    assert {"estimation", "simulator_estimation", "adapted", "simulator"} <= set(episode.seconds)
