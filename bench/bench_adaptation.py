@@ -1,7 +1,8 @@
 """Benchmark: the learned model's adaptation against the paper's baselines, by prediction error and wall time.
 
-    python bench/bench_adaptation.py --model OURS --baseline SEPARATE_GNN --data FILE [--objects 12] [--pushes 3]
-                                     [--trials 50] [--fine-tune-epochs 20] [--workers 2] [--out FILE]
+    python bench/bench_adaptation.py --model OURS --baseline SEPARATE_GNN --data FILE [--truth FILE.truth.json]
+                                     [--objects 12] [--pushes 3] [--trials 50] [--fine-tune-epochs 20] [--workers 2]
+                                     [--out FILE]
 
 Each object (the first `--objects` of the episode file with more than `--pushes` pushes) adapts from its first
 `--pushes` pushes and is checked on the others, by the final-state Chamfer of each held-out push:
@@ -34,6 +35,7 @@ def main() -> None:
     parser.add_argument("--model", required=True, help="the property-conditioned model file (Ours)")
     parser.add_argument("--baseline", required=True, help="the Separate GNN model file (no φ), to fine-tune")
     parser.add_argument("--data", required=True, help="an episode file")
+    parser.add_argument("--truth", help="the truth file of a measure file (its true properties)")
     parser.add_argument("--objects", type=int, default=12)
     parser.add_argument("--pushes", type=int, default=3)
     parser.add_argument("--trials", type=int, default=50)
@@ -59,6 +61,10 @@ def main() -> None:
     with EpisodeReader(args.data) as reader:
         material = get_material(reader.material)
         episodes = [e for e in (reader.read(n) for n in reader.names) if len(e.pushes) > args.pushes][:args.objects]
+    if args.truth:
+        with open(args.truth) as f:
+            truth = json.load(f)["episodes"]
+        episodes = [replace(e, properties=truth[e.name]["properties"]) for e in episodes]
     info = ours.config.material(material.name)
     mean_phi = np.asarray(info.mean_phi())
     search = SearchConfig(trials=args.trials)
@@ -76,8 +82,8 @@ def main() -> None:
             row["learned"] = model_final_errors(ours, check, material.name, learned.estimate.phi).mean()
             simulated = adapt_in_simulator(material, episode, args.pushes, search, replays)
             row["simulator_seconds"] = simulated.seconds
-            row["simulator"] = replay_final_errors(material, check.pushes, material.physical_parameters(simulated.properties),
-                                                   episode.tool_radius, replays).mean()
+            fitted = material.physical_parameters(simulated.properties)
+            row["simulator"] = replay_final_errors(material, check.pushes, fitted, episode.tool_radius, replays).mean()
             row["simulator_centre"] = replay_final_errors(material, check.pushes, material.physical_parameters(centre),
                                                           episode.tool_radius, replays).mean()
             row["separate_gnn"] = model_final_errors(separate, check, material.name, mean_phi).mean()

@@ -15,8 +15,8 @@ half the time, with a paired bootstrap 95% interval (the issue's target: >= 20 p
 above zero; adapted within 10 points of the true φ). Seconds per planned push and per episode, per method.
 `--speed N` only times N planning steps instead (one push planned from each of N objects' start, with
 `--samples` and `--iterations`: samples x (iterations + 1) push rollouts a step; the target: >= 1000 rollouts
-in <= 10 s for rope). `--simulator` adds the paper's simulator-based baseline: φ fitted by replaying the interactions in the
-simulator (the same Optuna search), then every push planned with the simulator as the model (the same MPPI
+in <= 10 s for rope). `--simulator` adds the paper's simulator-based baseline: φ fitted by replaying the
+interactions in the simulator (the same Optuna search), then every push planned with the simulator as the model (the same MPPI
 budget). `--out DIR`: results.json and plan.png (the layout of the paper's planning figure: error against
 step, success rate against threshold).
 """
@@ -59,7 +59,8 @@ def time_steps(model, material, task, config, args) -> None:
         times.append(time.perf_counter() - t)
         print(f"step {i + 1}/{args.speed}: {times[-1]:.2f} s", flush=True)
     print(f"{material.name} {args.task}: one planning step of {rollouts} push rollouts ({config.samples} samples x "
-          f"({config.iterations} MPPI iterations + the seeds)), {args.threads} threads: median {np.median(times):.2f} s, "
+          f"({config.iterations} MPPI iterations + the seeds)), {args.threads} threads: "
+          f"median {np.median(times):.2f} s, "
           f"max {max(times):.2f} s over {len(times)} objects")
 
 
@@ -122,9 +123,11 @@ def main() -> None:
         s["seconds_per_push"] = (sum(e.seconds[m] for e in episodes)
                                  / max(1, sum(len(e.actions[m]) for e in episodes)))
         print(f"  {m:19s} success {s['successes']}/{len(episodes)} = {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}], "
-              f"median final {s['median_final_error']:.3g} {unit}, {s['seconds_per_push']:.1f} s per push; median by step "
+              f"median final {s['median_final_error']:.3g} {unit}, {s['seconds_per_push']:.1f} s per push; "
+              "median by step "
               + " ".join(f"{v:.3g}" for v in s["errors_by_step"]["median"]))
-    for key, label in (("estimation", "learned-model adaptation"), ("simulator_estimation", "simulator-based adaptation")):
+    for key, label in (("estimation", "learned-model adaptation"),
+                       ("simulator_estimation", "simulator-based adaptation")):
         if all(key in e.seconds for e in episodes):
             summary[key + "_seconds"] = float(np.mean([e.seconds[key] for e in episodes]))
             print(f"  {label}: {summary[key + '_seconds']:.1f} s per object ({args.interactions} interactions)")

@@ -16,8 +16,8 @@ from tasks.progress import stage_logger
 from tasks.tracking import flat, log_json, resolve_model, results_file, run_place, write_json
 
 PLANNING_CODE = ("adaptigraph.planning", "adaptigraph.estimation", "adaptigraph.dynamics", "adaptigraph.episodes",
-                 "adaptigraph.metrics", "adaptigraph.pointcloud")
-PLANNING_SIM = ("sim.episode",)  # the world: the material's own scene and what records a push
+                 "adaptigraph.metrics", "adaptigraph.pointcloud", "adaptigraph.discovery")
+PLANNING_SIM = ("sim.episode", "sim.replay")  # the world: the material's own scene and what records a push
 
 
 def plan_settings(samples: int | None = None, steps: int | None = None, interactions: int | None = None,
@@ -55,6 +55,7 @@ def _log_episode(episode, task, workspace, parent: str, experiment: str) -> None
                                 f"success.{method}": float(errors[-1] <= task.threshold),
                                 f"pushes.{method}": len(errors) - 1})
         mlflow.log_metrics({**{f"true.{k}": v for k, v in episode.truth.items()},
+                            **{f"seconds.{k}": v for k, v in episode.seconds.items()},
                             **{f"estimate.{k}": v for k, v in episode.estimate.items()}})
         log_json({"actions": episode.actions, "errors": episode.errors, "target": episode.target.tolist()},
                  "episode.json")

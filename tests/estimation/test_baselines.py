@@ -34,7 +34,8 @@ def test_replays_with_the_true_properties_land_on_their_own_recording(box_episod
     with Replays(BOX) as replays:
         true = replay_final_errors(BOX, box_episode.pushes, BOX.physical_parameters(box_episode.properties),
                                    BOX.tool.radius, replays)
-        off = dict(box_episode.properties, cop_x=-box_episode.properties["cop_x"], cop_y=-box_episode.properties["cop_y"])
+        truth = box_episode.properties
+        off = dict(truth, cop_x=-truth["cop_x"], cop_y=-truth["cop_y"])
         wrong = replay_final_errors(BOX, box_episode.pushes, BOX.physical_parameters(off), BOX.tool.radius, replays)
     assert true.shape == (3,) and true.max() < 1e-3  # m: the simulator is deterministic
     assert wrong.mean() > 3 * true.mean()
@@ -43,8 +44,8 @@ def test_replays_with_the_true_properties_land_on_their_own_recording(box_episod
 def test_simulator_based_adaptation_fits_properties_that_replay_the_interactions(box_episode):
     """Fitted on the first 2 pushes, the estimate replays the held-out third closer than the range's centre."""
     with Replays(BOX) as replays:
-        fitted = adapt_in_simulator(BOX, box_episode, 2, SearchConfig(trials=16, startup=0, sampler="random", grid_many=3),
-                                    replays)
+        search = SearchConfig(trials=16, startup=0, sampler="random", grid_many=3)
+        fitted = adapt_in_simulator(BOX, box_episode, 2, search, replays)
         held = box_episode.pushes[2:]
         after = replay_final_errors(BOX, held, BOX.physical_parameters(fitted.properties), BOX.tool.radius, replays)
         centre = {k: 0.5 * sum(q.range) for k, q in BOX.properties.items()}
