@@ -38,11 +38,25 @@ def start_flows() -> None:
     if os.environ.get("PREFECT_API_URL") or "prefect" in sys.modules:
         import flows.sweep
         return
-    import subprocess
-    import urllib.request
+    import fcntl
 
     url = f"http://127.0.0.1:{_free_port()}"
     os.makedirs(os.environ["PREFECT_HOME"], exist_ok=True)
+    # Commands started together on one project: each server migrates the shared database as it starts, and
+    # two migrations at once fail ("duplicate column"); a server starts only once the one before it answers
+    lock = open(os.path.join(os.environ["PREFECT_HOME"], "embedded-server.lock"), "a")
+    fcntl.flock(lock, fcntl.LOCK_EX)
+    try:
+        _start(url)
+    finally:
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        lock.close()
+
+
+def _start(url: str) -> None:
+    import subprocess
+    import urllib.request
+
     log = open(os.path.join(os.environ["PREFECT_HOME"], "embedded-server.log"), "ab")
     _SERVER["process"] = subprocess.Popen(
         [sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1", "--port", url.rsplit(":", 1)[1],

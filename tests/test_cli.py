@@ -116,3 +116,16 @@ def test_evaluate_rejects_a_file_that_is_not_a_model(tmp_path):
     bad.write_bytes(b"\x00junk")
     code, out, _ = run("evaluate", "--model", str(bad), "--json", home=tmp_path)
     assert code == 2 and "not a readable model file" in one_json(out)["error"]
+
+
+def test_commands_started_together_on_a_fresh_project_both_get_a_server(tmp_path):
+    """Each embedded server migrates the project's Prefect database as it starts: two at once used to fail."""
+    env = {k: v for k, v in os.environ.items() if k != "PREFECT_API_URL"}
+    env["PREFECT_HOME"] = str(tmp_path / "prefect")
+    code = ("import urllib.request, os; from cli.servers import start_flows; start_flows(); "
+            "urllib.request.urlopen(os.environ['PREFECT_API_URL'] + '/health', timeout=10).read(); print('up')")
+    started = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True) for _ in range(2)]
+    results = [p.communicate(timeout=240) for p in started]
+    assert [p.returncode for p in started] == [0, 0], [err[-400:] for _, err in results]
+    assert all(out.strip() == "up" for out, _ in results)
