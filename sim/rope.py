@@ -13,6 +13,7 @@ import taichi as ti
 from sim.runtime import ensure_taichi
 
 GRAVITY = 9.81  # m/s^2
+LOWERING_SWEEPS = 200  # constraint sweeps that move the rope out of a stick lowered onto it
 MAX_DT = 1.0 / 600.0  # s; PBD contacts and friction are accurate below this
 ITERATIONS = 4  # Gauss-Seidel sweeps per substep; motion per substep is tiny, so 4 hold lengths to <0.1%
 
@@ -114,6 +115,27 @@ class RopeSimulator:
         self.tool_r[None] = radius
         self.tool_on[None] = 1
         self.time = 0.0
+        x = self.positions()
+        if np.min(np.linalg.norm(x[:, :2] - start, axis=1)) < radius + self.r[None]:
+            self._lower_tool(LOWERING_SWEEPS)
+
+    @ti.kernel
+    def _lower_tool(self, sweeps: ti.i32):
+        """The stick comes down where the rope lies: the rope is moved out of it at rest. The constraints are
+        solved on the positions alone; as a substep's correction, the same move would become a velocity of
+        (move / dt), metres per second for a centimetre, and send the rope flying."""
+        n = self.n[None]
+        c = self._tool_xy(0.0)
+        for i in range(n):
+            self.p[i] = self.x[i]
+        ti.loop_config(serialize=True)
+        for _ in range(sweeps):
+            self._stretch(n)
+            self._self_collision(n)
+            self._table(n)
+            self._pusher(n, c)
+        for i in range(n):
+            self.x[i] = self.p[i]
 
     def lift_tool(self) -> None:
         self.tool_on[None] = 0

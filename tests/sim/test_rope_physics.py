@@ -75,3 +75,20 @@ def test_changing_parameters_needs_no_recompile(sim):
         sim.reset(straight(20, 0.2), 0.004, params(stiffness=ei, table_friction=0.9, table_tilt=0.1, mass=0.05))
         sim.advance(0.05)
     assert len(compiled) == before
+
+
+@pytest.mark.parametrize("offset", [0.003, 0.006, 0.01])  # m off the centreline: overlaps of 12, 9 and 5 mm
+def test_a_stick_lowered_onto_the_rope_moves_it_aside_without_launching_it(sim, offset):
+    """Coming down where rope lies, the stick moves it aside by centimetres at a few cm/s; as a correction of
+    one substep the same move sent the rope flying at 3-5 m/s, 0.4-1.6 m in 0.3 s."""
+    x = straight(30, 0.25)
+    sim.reset(x, RADIUS, params())
+    stick = 0.01
+    at = np.array([0.125, offset])
+    sim.set_tool(at, at, 0.1, stick)  # down on the rope, no travel
+    sim.advance(0.3)
+    moved = sim.positions()
+    assert np.linalg.norm(moved[:, :2] - at, axis=1).min() >= stick + RADIUS - 1e-6  # out of the stick
+    assert np.abs(moved - x).max() < 0.08
+    assert np.abs(sim.velocities()).max() < 0.5  # m/s
+    assert np.allclose(np.linalg.norm(np.diff(moved, axis=0), axis=1), 0.25 / 29, rtol=0.01)  # lengths kept
