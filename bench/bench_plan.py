@@ -14,11 +14,12 @@ success-rate gap *adapted* − *without adaptation* at the threshold where *with
 half the time, with a paired bootstrap 95% interval (the issue's target: >= 20 points, the interval
 above zero; adapted within 10 points of the true φ). Seconds per planned push and per episode, per method.
 `--speed N` only times N planning steps instead (one push planned from each of N objects' start, with
-`--samples` and `--iterations`: samples x (iterations + 1) push rollouts a step; the target: >= 1000 rollouts
-in <= 10 s for rope). `--simulator` adds the paper's simulator-based baseline: φ fitted by replaying the
-interactions in the simulator (the same Optuna search), then every push planned with the simulator as the model (the same MPPI
-budget). `--out DIR`: results.json and plan.png (the layout of the paper's planning figure: error against
-step, success rate against threshold).
+`--samples` and `--iterations`: samples x (iterations + 1) push rollouts a step; the target: >= 1000
+rollouts in <= 10 s for rope; with `--simulator`, the same step planned with the simulator too).
+`--simulator` adds the paper's simulator-based baseline: φ fitted by replaying the interactions in the
+simulator (the same Optuna search), then every push planned with the simulator as the model (the same
+MPPI budget). `--out DIR`: results.json and plan.png (the layout of the paper's planning figure: error
+against step, success rate against threshold).
 """
 
 from __future__ import annotations
@@ -46,22 +47,34 @@ def time_steps(model, material, task, config, args) -> None:
     from adaptigraph.planning.control import learned, plan_push
     from adaptigraph.planning.tasks import sample_target
 
+    from functools import partial
+
+    from adaptigraph.planning.push import simulate_pushes
+    from sim.replay import Replays
+
     info = model.config.material(material.name)
-    predict = learned(model, material, np.asarray(info.mean_phi()))
     rollouts = config.samples * (config.iterations + 1)
-    times = []
-    for i in range(args.speed):
-        scene, keep, _, rng = simulated_object(material, args.seed_base + i)
-        obj = scene.positions()[keep].astype(np.float64)
-        target = sample_target(task, obj, material.interaction.workspace, rng)
-        t = time.perf_counter()
-        plan_push(predict, material, task, obj, target, config, rng)
-        times.append(time.perf_counter() - t)
-        print(f"step {i + 1}/{args.speed}: {times[-1]:.2f} s", flush=True)
-    print(f"{material.name} {args.task}: one planning step of {rollouts} push rollouts ({config.samples} samples x "
-          f"({config.iterations} MPPI iterations + the seeds)), {args.threads} threads: "
-          f"median {np.median(times):.2f} s, "
-          f"max {max(times):.2f} s over {len(times)} objects")
+    times: dict[str, list[float]] = {"model": [], "simulator": []}
+    with Replays(material, workers=args.workers) as replays:
+        for i in range(args.speed):
+            scene, keep, truth, rng = simulated_object(material, args.seed_base + i)
+            obj = scene.positions()[keep].astype(np.float64)
+            target = sample_target(task, obj, material.interaction.workspace, rng)
+            predictors = {"model": learned(model, material, np.asarray(info.mean_phi()))}
+            if args.simulator:
+                predictors["simulator"] = partial(simulate_pushes, material, material.physical_parameters(truth),
+                                                  replays, keep=keep)
+            for name, predict in predictors.items():
+                t = time.perf_counter()
+                plan_push(predict, material, task, obj, target, config, np.random.default_rng(i))
+                times[name].append(time.perf_counter() - t)
+                print(f"step {i + 1}/{args.speed}, {name}: {times[name][-1]:.2f} s", flush=True)
+    for name, values in times.items():
+        if values:
+            print(f"{material.name} {args.task}, planning with the {name}: one step of {rollouts} push rollouts "
+                  f"({config.samples} samples x ({config.iterations} MPPI iterations + the seeds)), "
+                  f"{args.threads} threads, {args.workers} simulator workers: median {np.median(values):.2f} s, "
+                  f"max {max(values):.2f} s over {len(values)} objects")
 
 
 def main() -> None:
