@@ -1,7 +1,7 @@
 """Benchmark: the learned model's adaptation against the paper's baselines, by prediction error and wall time.
 
     python bench/bench_adaptation.py --model OURS --baseline SEPARATE_GNN --data FILE [--truth FILE.truth.json]
-                                     [--objects 12] [--pushes 3] [--trials 50] [--fine-tune-epochs 20] [--workers 2]
+                                     [--objects 12] [--pushes 3] [--trials 50] [--fine-tune-epochs E] [--workers 2]
                                      [--out FILE]
 
 Each object (the first `--objects` of the episode file with more than `--pushes` pushes) adapts from its first
@@ -39,7 +39,8 @@ def main() -> None:
     parser.add_argument("--objects", type=int, default=12)
     parser.add_argument("--pushes", type=int, default=3)
     parser.add_argument("--trials", type=int, default=50)
-    parser.add_argument("--fine-tune-epochs", type=int, default=20)
+    parser.add_argument("--fine-tune-epochs", type=int, help="default: estimation.baselines.FINE_TUNE's")
+    parser.add_argument("--fine-tune-lr", type=float, help="default: estimation.baselines.FINE_TUNE's")
     parser.add_argument("--workers", type=int, default=2, help="simulator processes for the replays")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", help="a JSON file of every object's figures")
@@ -68,7 +69,8 @@ def main() -> None:
     info = ours.config.material(material.name)
     mean_phi = np.asarray(info.mean_phi())
     search = SearchConfig(trials=args.trials)
-    tune = replace(FINE_TUNE, epochs=args.fine_tune_epochs)
+    tune = replace(FINE_TUNE, epochs=args.fine_tune_epochs or FINE_TUNE.epochs,
+                   learning_rate=args.fine_tune_lr or FINE_TUNE.learning_rate)
     centre = {k: 0.5 * sum(q.range) for k, q in material.properties.items()}
     rows = []
     with Replays(material, workers=args.workers) as replays:
@@ -127,7 +129,7 @@ def main() -> None:
     if args.out:
         with open(args.out, "w") as f:
             json.dump({"data": args.data, "pushes": args.pushes, "trials": args.trials,
-                       "fine_tune_epochs": args.fine_tune_epochs, "objects": rows}, f, indent=1)
+                       "fine_tune": [tune.epochs, tune.learning_rate], "objects": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -33,8 +33,9 @@ from adaptigraph.estimation.search import Estimate, SearchConfig, search
 from adaptigraph.metrics import chamfer
 from registry import Material
 
-FINE_TUNE = TrainConfig(epochs=20, learning_rate=2e-4, lr_decay=0.5, batch_size=8, validation_fraction=0.0,
-                        test_fraction=0.0)  # a tenth of the quick profile's learning rate: a few pushes, few steps
+FINE_TUNE = TrainConfig(epochs=5, learning_rate=5e-5, lr_decay=0.5, batch_size=8, validation_fraction=0.0,
+                        test_fraction=0.0)  # the best of 2-20 epochs at 5e-5-2e-4 on ropes of seed 650000 (3 pushes
+# fitted, 2 checked): 20 epochs at 2e-4 overfit the 3 pushes (held-out 37.1 mm before, 44.5 after), 5 at 5e-5 37.0
 
 
 @dataclass
