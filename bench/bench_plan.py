@@ -19,13 +19,15 @@ rollouts in <= 10 s for rope; with `--simulator`, the same step planned with the
 `--simulator` adds the paper's simulator-based baseline: φ fitted by replaying the interactions in the
 simulator (the same Optuna search), then every push planned with the simulator as the model (the same
 MPPI budget). `--out DIR`: results.json and plan.png (the layout of the paper's planning figure: error
-against step, success rate against threshold).
+against step, success rate against threshold) and episodes.pkl; `--first K` starts at episode K, so that
+processes can share one bench, and `--merge DIR [DIR ...]` summarizes their episodes together.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import time
 from pathlib import Path
 
@@ -92,7 +94,9 @@ def main() -> None:
     parser.add_argument("--simulator", action="store_true", help="add the simulator-based baseline")
     parser.add_argument("--workers", type=int, default=2, help="simulator processes of the simulator baseline")
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", help="folder for results.json and plan.png")
+    parser.add_argument("--first", type=int, default=0, help="the first episode (seed base + first)")
+    parser.add_argument("--merge", nargs="+", help="no planning: the episodes of these earlier --out folders")
+    parser.add_argument("--out", help="folder for results.json, plan.png and episodes.pkl (for --merge)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -112,21 +116,31 @@ def main() -> None:
     if args.speed:
         time_steps(model, material, task, config, args)
         return
-    episodes, started = [], time.perf_counter()
-    for i in range(args.episodes):
+    episodes = []
+    for folder in args.merge or ():  # the episodes of earlier runs (--first splits one bench across processes)
+        with open(Path(folder) / "episodes.pkl", "rb") as f:
+            episodes += pickle.load(f)
+    for i in range(args.first, args.first + args.episodes) if not args.merge else ():
         t = time.perf_counter()
         e = plan_episode(model, material, args.task, args.seed_base + i, config, methods)
+        e.seconds["episode"] = time.perf_counter() - t
         episodes.append(e)
         pushes = sum(len(a) for a in e.actions.values())
-        print(f"episode {i + 1}/{args.episodes} (seed {args.seed_base + i}): "
+        print(f"episode {i + 1}/{args.first + args.episodes} (seed {args.seed_base + i}): "
               + ", ".join(f"{m} {e.errors[m][0]:.3g} -> {e.errors[m][-1]:.3g} in {len(e.actions[m])}" for m in methods)
-              + f" | {time.perf_counter() - t:.0f} s, {pushes} planned pushes", flush=True)
-    seconds = time.perf_counter() - started
+              + f" | {e.seconds['episode']:.0f} s, {pushes} planned pushes", flush=True)
+    if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        with open(Path(args.out) / "episodes.pkl", "wb") as f:
+            pickle.dump(episodes, f)
+    methods = tuple(episodes[0].errors)
+    seconds = sum(e.seconds["episode"] for e in episodes)
     planned = sum(len(a) for e in episodes for a in e.actions.values())
     final = {m: np.array([e.errors[m][-1] for e in episodes]) for m in methods}
     summary = summarize(episodes, task, args.steps)
     unit = "m" if task.cost == "chamfer" else "m^2"
-    print(f"\n{args.material} {args.task}: {len(episodes)} episodes, seed base {args.seed_base}; threshold "
+    seeds = sorted(e.seed for e in episodes)
+    print(f"\n{args.material} {args.task}: {len(episodes)} episodes, seeds {seeds[0]}-{seeds[-1]}; threshold "
           f"{task.threshold:g} {unit}; {seconds / len(episodes):.0f} s per episode, "
           f"{seconds / max(planned, 1):.2f} s per planned push (simulation included)")
     for m in methods:
@@ -152,14 +166,14 @@ def main() -> None:
           f"{gap[0] * 100:+.0f} points [{gap[1] * 100:+.0f}, {gap[2] * 100:+.0f}] (target >= +20, interval above 0); "
           f"true φ − adapted {ref[0] * 100:+.0f} points [{ref[1] * 100:+.0f}, {ref[2] * 100:+.0f}] (target <= 10)")
     results = {"task": args.task, "material": args.material, "threshold": task.threshold, "episodes": len(episodes),
-               "seed_base": args.seed_base, "seconds_per_episode": seconds / len(episodes), "methods": summary,
+               "seeds": seeds, "seconds_per_episode": seconds / len(episodes), "methods": summary,
                "half_threshold": half, "gap_adapted_minus_without": gap, "gap_true_minus_adapted": ref}
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "results.json").write_text(json.dumps(results, indent=1))
         plot_summary(episodes, task, args.steps, str(out / "plan.png"),
-                     f"{args.material} {args.task}, {len(episodes)} episodes (seeds {args.seed_base}+)")
+                     f"{args.material} {args.task}, {len(episodes)} episodes (seeds {seeds[0]}-{seeds[-1]})")
         print(f"wrote {out / 'results.json'} and {out / 'plan.png'}")
 
 
