@@ -49,7 +49,7 @@ def main() -> None:
 
     from adaptigraph.dynamics.io import load_model
     from adaptigraph.dynamics.learned import normalize_phi
-    from adaptigraph.episodes import Episode, EpisodeReader
+    from adaptigraph.episodes import EpisodeReader
     from adaptigraph.estimation.adapt import adapt
     from adaptigraph.estimation.baselines import (FINE_TUNE, adapt_in_simulator, fine_tune, model_final_errors,
                                                   replay_final_errors)
@@ -75,7 +75,7 @@ def main() -> None:
     rows = []
     with Replays(material, workers=args.workers) as replays:
         for i, episode in enumerate(episodes):
-            check = Episode(episode.name, episode.tool, episode.tool_radius, episode.pushes[args.pushes:])
+            check = replace(episode, pushes=episode.pushes[args.pushes:])
             row = {"object": episode.name, "truth": episode.properties or None}
             row["without_adaptation"] = model_final_errors(ours, check, material.name, mean_phi).mean()
             t = time.perf_counter()

@@ -8,8 +8,8 @@ measured: both adapt to one object from the same interactions, and are judged on
 - Fine-tuning: a model without φ (the *Separate GNN*) trained further on the interactions themselves,
   starting from its weights (`dynamics.train.train` with `init`).
 
-`held_out_error` scores any of them the same way: the final-state Chamfer of the object after each held-out
-push, the evaluation's rollout metric.
+`replay_final_errors` (the simulator) and `model_final_errors` (a learned model) score them the same way: the
+final-state Chamfer of the object after each held-out push, the evaluation's rollout metric.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from adaptigraph.discovery.fit import simulator_parameters
-from adaptigraph.discovery.replay_errors import ReplayErrors
+from adaptigraph.discovery.replay_errors import ReplayErrors, shape_distance
 from adaptigraph.dynamics.config import TrainConfig
 from adaptigraph.dynamics.learned import LearnedSimulator, denormalize_phi
 from adaptigraph.dynamics.steps import cut_push
@@ -30,7 +30,6 @@ from adaptigraph.dynamics.windows import StepPush
 from adaptigraph.episodes import Episode, Push
 from adaptigraph.estimation.objective import Objective, observations
 from adaptigraph.estimation.search import Estimate, SearchConfig, search
-from adaptigraph.metrics import chamfer
 from registry import Material
 
 FINE_TUNE = TrainConfig(epochs=5, learning_rate=5e-5, lr_decay=0.5, batch_size=8, validation_fraction=0.0,
@@ -45,17 +44,12 @@ class SimulatorAdaptation:
     seconds: float
 
 
-def first_pushes(episode: Episode, pushes: int) -> Episode:
-    """The episode cut to its first `pushes` pushes (the interactions)."""
-    return Episode(episode.name, episode.tool, episode.tool_radius, episode.pushes[:pushes], episode.properties)
-
-
 def adapt_in_simulator(material: Material, episode: Episode, pushes: int, config: SearchConfig,
                        replays) -> SimulatorAdaptation:
     """φ of one object from its first `pushes` pushes, each candidate scored by replaying them in the
     material's simulator (`replays`: an open `sim.replay.Replays` of the material)."""
     started = time.perf_counter()
-    errors = ReplayErrors(replays, [first_pushes(episode, pushes)], material)
+    errors = ReplayErrors(replays, [replace(episode, pushes=episode.pushes[:pushes])], material)
 
     def per_push(candidates: np.ndarray) -> np.ndarray:  # [B, P] normalized -> [B, J] m
         _, out = errors.run([[simulator_parameters(material, c)] for c in np.atleast_2d(candidates)])
@@ -71,9 +65,7 @@ def replay_final_errors(material: Material, pushes: tuple[Push, ...], params: di
                         replays) -> np.ndarray:
     """[J] m: final-state Chamfer of each push replayed in the simulator with `params` against its recording."""
     finals = replays.run([(p, params, tool_radius, None) for p in pushes])
-    return np.array([float(chamfer(torch.from_numpy(np.asarray(f[-1], np.float64)),
-                                   torch.from_numpy(np.asarray(p.object[-1], np.float64))))
-                     for f, p in zip(finals, pushes)])
+    return np.array([shape_distance(f[-1], p.object[-1]) for f, p in zip(finals, pushes)])
 
 
 def model_final_errors(model: LearnedSimulator, episode: Episode, material: str, unit_phi: np.ndarray) -> np.ndarray:
