@@ -1,6 +1,6 @@
 """Benchmark: which estimation objective ranks held-out ropes' stiffness best, and how well could any.
 
-    python bench/bench_objective.py --model MODEL [--pushes 3] [--grid 57] [--out FILE]
+    python bench/bench_objective.py --model MODEL [--pushes 3] [--grid 57] [--objects N] [--out FILE]
 
 For every held-out rope of the model's own data set (its test split, never trained on), evaluates
 on one grid of normalized stiffness (the search's extended domain) the cost of each objective on
@@ -62,6 +62,7 @@ def main() -> None:
     parser.add_argument("--model", required=True, help="a model file")
     parser.add_argument("--pushes", type=int, default=3, help="estimation pushes per rope (the rest check it)")
     parser.add_argument("--grid", type=int, default=57, help="grid points over the search's extended domain")
+    parser.add_argument("--objects", type=int, help="the first N held-out ropes only (default: all)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", help="write the figures as JSON here")
     args = parser.parse_args()
@@ -69,7 +70,7 @@ def main() -> None:
     started = time.perf_counter()
     model, extra = load_model(args.model)
     path = extra["datasets"][0]["path"]
-    names = set(splits(path, train_config_from(extra["train_config"]))["test"])
+    names = set(splits(path, train_config_from(extra["train_config"]))["test"][:args.objects])
     e = SearchConfig().extension
     grid = np.linspace(-e, 1 + e, args.grid)[:, None]
     rows = landscapes(model, path, names, args.pushes, grid)

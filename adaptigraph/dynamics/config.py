@@ -133,6 +133,11 @@ class TrainConfig:
     noise: float = 4.8e-3  # m, std of the random walk on input histories at the newest position (GNS):
     # robustness to the model's own errors; the best of 0.6-9.6 mm at quick on the tuning data: less left
     # stiff ropes' rollouts worse with the true φ than without, more drowned φ's effect (bench/README.md)
+    noise_low: float = 6e-4  # m: each deformable object's walk std drawn log-uniformly in [noise_low, noise] (none when
+    # noise_low >= noise). A model trained on rough histories alone never met the clean ones estimation feeds
+    # it: on the tuning data (quick, data seed 0) the range lifted stiffness's Spearman from 3 pushes from
+    # 0.56 to 0.81 and cut the held-out error after adaptation 27.9 -> 24.7 mm; rollouts with the true φ
+    # went 27.0 -> 28.2 mm (Separate GNN 29.5); 1.2-9.6 mm was worse on both (bench/README.md)
     rigid_noise: float = 0.0  # m, RMS displacement of a random walk of each object as a whole on its input
     # history (per-particle noise averages out over an object, a rollout's drift does not); off for rope:
     # 1 mm made the stiffest quartile's rollouts worse (bench/README.md)

@@ -109,12 +109,13 @@ def warm_start(model: LearnedSimulator, base: LearnedSimulator) -> None:
 
 
 def k_step_loss(model: LearnedSimulator, windows: Windows, chosen, noise: float = 0.0,
-                generator: torch.Generator | None = None, rigid_noise: float = 0.0) -> torch.Tensor:
+                generator: torch.Generator | None = None, rigid_noise: float = 0.0,
+                noise_low: float = 0.0) -> torch.Tensor:
     """Mean over the loss steps of the chosen windows of the squared position error of every object
     particle, in units of the displacement scale. Each window's prefix steps are rolled out first (as
     far as every window of the batch has one, without gradient) and carry no loss; nor do padded steps
     past a push's end."""
-    state, futures, targets = windows.batch(chosen, noise, generator, rigid_noise=rigid_noise)
+    state, futures, targets = windows.batch(chosen, noise, generator, rigid_noise=rigid_noise, noise_low=noise_low)
     device = model.device
     state, futures, targets = state.to(device), futures.to(device), targets.to(device)
     scale = model.config.normalization.velocity
@@ -227,7 +228,7 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
             for group in optimizer.param_groups:
                 group["lr"] = config.learning_rate * gamma ** (epoch * per_epoch + b)
             loss = k_step_loss(model, train_w, order[b * size:(b + 1) * size], config.noise, noise_gen,
-                               config.rigid_noise)
+                               config.rigid_noise, config.noise_low)
             if not torch.isfinite(loss):
                 raise TrainingDiverged(f"loss is {float(loss)} at epoch {epoch + 1}, batch {b + 1}; "
                                        f"the checkpoint keeps epoch {epoch}")

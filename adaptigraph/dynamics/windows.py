@@ -103,7 +103,8 @@ class Windows:
         return self.model.phi_slots(push.material, unit)
 
     def batch(self, chosen, noise: float = 0.0, generator: torch.Generator | None = None,
-              phi_override: dict[str, np.ndarray] | None = None, rigid_noise: float = 0.0):
+              phi_override: dict[str, np.ndarray] | None = None, rigid_noise: float = 0.0,
+              noise_low: float = 0.0):
         """State at each window's start, the tool's next `ahead` positions and the true objects.
 
         `noise`: std (m) of a random walk added to each particle's history of a deformable object (GNS):
@@ -120,6 +121,9 @@ class Windows:
         turn about its centroid, each of RMS displacement `rigid_noise` m at the newest position);
         per-particle noise averages out over an object, a rollout's own errors do not. A deformable
         object's targets stay the true positions: its shape shows the noise, and it learns to steer back.
+        `noise_low` (0 < noise_low < noise): each deformable object's `noise` is drawn log-uniformly between
+        the two instead, so the model meets both the clean histories of observations and the rough ones of
+        its own rollouts (a rigid object keeps `noise`: the box's walk was chosen at 4.8 mm, bench_box_fit).
 
         Returns:
             state, tools_future [K, Mt, 3], targets [K, No, 3] (m, float64 tensors); K is the longest
@@ -139,15 +143,20 @@ class Windows:
             pushes.append(push)
         cat = lambda arrays: torch.from_numpy(np.concatenate(arrays, axis=1).astype(np.float64))  # noqa: E731
         objects = cat(objs)
+        scales = [noise] * len(pushes)
+        if noise > 0 and 0 < noise_low < noise:
+            u = torch.rand(len(pushes), generator=generator, dtype=torch.float64).numpy()
+            scales = list(np.exp(np.log(noise_low) + u * np.log(noise / noise_low)))
         if noise > 0:  # deformable objects only: a rigid one's rollout never deforms it, so it never sees such states
             deformable = torch.from_numpy(np.concatenate([np.full(o.shape[1], not self.model.rigid[p.material])
                                                           for o, p in zip(objs, pushes)])).to(objects.dtype)[:, None]
+            size = torch.from_numpy(np.concatenate([np.full(o.shape[1], w) for o, w in zip(objs, scales)]))[:, None]
         if noise > 0 and h > 1:
-            steps = noise / np.sqrt(h - 1) * torch.randn((h - 1, *objects.shape[1:]), generator=generator,
-                                                         dtype=objects.dtype)
+            steps = size / np.sqrt(h - 1) * torch.randn((h - 1, *objects.shape[1:]), generator=generator,
+                                                        dtype=objects.dtype)
             objects = objects + torch.cat([torch.zeros_like(objects[:1]), steps.cumsum(dim=0)]) * deformable
         elif noise > 0:
-            objects = objects + noise * torch.randn(objects.shape, generator=generator, dtype=objects.dtype) * deformable
+            objects = objects + size * torch.randn(objects.shape, generator=generator, dtype=objects.dtype) * deformable
         walk = [noise if self.model.rigid[p.material] else rigid_noise for p in pushes]
         targets = cat(targets)
         if h > 1 and any(w > 0 for w in walk):

@@ -181,6 +181,24 @@ def test_input_noise_is_a_random_walk_from_the_oldest_position(model):
 
 
 
+def test_a_noise_range_draws_each_windows_walk_log_uniformly_within_it(model):
+    windows = Windows(PUSHES * 40, model, ahead=1)
+    chosen = list(range(len(windows)))
+    clean, _, _ = windows.batch(chosen)
+    noisy, _, _ = windows.batch(chosen, noise=4e-3, generator=torch.Generator().manual_seed(0), noise_low=5e-4)
+    n = clean.object_counts[0]
+    newest = (noisy.objects[-1] - clean.objects[-1]).reshape(len(chosen), n, 3)
+    size = newest.pow(2).mean(dim=(1, 2)).sqrt().numpy()  # per window: about its drawn std (n particles x 3 axes)
+    assert np.all((size > 5e-4 * 0.5) & (size < 4e-3 * 1.6))
+    logs = np.log(size)  # log-uniform: as many windows in each half of the log range
+    middle = 0.5 * (np.log(5e-4) + np.log(4e-3))
+    assert 0.35 < np.mean(logs < middle) < 0.65
+    assert np.mean(size < 1e-3) > 0.2 and np.mean(size > 2e-3) > 0.2
+    plain, _, _ = windows.batch(chosen, noise=4e-3, generator=torch.Generator().manual_seed(0))
+    zero, _, _ = windows.batch(chosen, noise=4e-3, generator=torch.Generator().manual_seed(0), noise_low=0.0)
+    assert torch.equal(plain.objects, zero.objects)  # no range: one std for every window, as before
+
+
 def test_rigid_input_noise_moves_each_object_as_a_whole(model):
     windows = Windows(PUSHES * 80, model, ahead=1)
     chosen = list(range(len(windows)))
