@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from adaptigraph.dynamics.evaluate import evaluate_pushes, per_object, summarize, unit_phi
+from adaptigraph.dynamics.evaluate import by_step, evaluate_pushes, per_object, summarize, unit_phi
 from adaptigraph.dynamics.learned import LearnedSimulator
 from adaptigraph.dynamics.windows import StepPush
 
@@ -50,7 +50,7 @@ def compare(ours: LearnedSimulator, baselines: dict[str, LearnedSimulator], test
     for name, (model, phis) in methods_for(ours, baselines, test).items():
         rows = evaluate_pushes(model, test, phis)
         results[name] = {"summary": summarize(rows), "rows": rows,
-                         "bins": property_bins(rows, test, ours, METRIC)}
+                         "bins": property_bins(rows, test, ours, METRIC), "by_step": by_step(rows)}
     best = results["ours_true_phi"]["rows"]
     gaps = {name: paired_gap(best, r["rows"]) for name, r in results.items() if name != "ours_true_phi"}
     return {"methods": results, "gaps_vs_ours_true_phi": gaps,
@@ -73,13 +73,14 @@ def table(result: dict) -> str:
 
 
 def plot(result: dict, path: str) -> None:
-    """Bars of rollout Chamfer per method (object std as error bars) and per property bin."""
+    """Bars of rollout Chamfer per method (object std as error bars), per property bin and against the
+    rollout's step."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (left, right, steps) = plt.subplots(1, 3, figsize=(16, 4))
     names = list(result["methods"])
     means = [result["methods"][n]["summary"]["rollout_chamfer"] * 1e3 for n in names]
     stds = [result["methods"][n]["summary"]["rollout_chamfer_object_std"] * 1e3 for n in names]
@@ -88,6 +89,7 @@ def plot(result: dict, path: str) -> None:
     left.set_ylabel("rollout Chamfer at push end (mm)")
     left.set_title("held-out objects")
     plot_bins(right, {n: r["bins"] for n, r in result["methods"].items()}, result["property"], "by property bin")
+    plot_steps(steps, {n: r["by_step"] for n, r in result["methods"].items()}, "against the rollout's step")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -98,6 +100,18 @@ def plot_bins(ax, bins: dict[str, list[dict]], prop: str, title: str) -> None:
     for name, rows in bins.items():
         ax.plot([(b["low"] + b["high"]) / 2 for b in rows], [b[METRIC] * 1e3 for b in rows], marker="o", label=name)
     ax.set_xlabel(f"normalized {prop}")
+    ax.set_ylabel("rollout Chamfer (mm)")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+
+
+def plot_steps(ax, curves: dict[str, list[dict]], title: str) -> None:
+    """Rollout Chamfer after each step, a line per method (`curves`: per method its `by_step`); steps
+    that fewer than a tenth of the pushes reach are left out (a few long pushes' mean is noise)."""
+    for name, rows in curves.items():
+        rows = [r for r in rows if r["pushes"] >= 0.1 * rows[0]["pushes"]]
+        ax.plot([r["step"] for r in rows], [r["chamfer"] * 1e3 for r in rows], marker=".", label=name)
+    ax.set_xlabel("rollout step")
     ax.set_ylabel("rollout Chamfer (mm)")
     ax.legend(fontsize=8)
     ax.set_title(title)

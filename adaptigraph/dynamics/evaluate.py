@@ -65,18 +65,33 @@ def one_step_errors(model: LearnedSimulator, pushes: list[StepPush], phis: list[
 
 
 def evaluate_pushes(model: LearnedSimulator, pushes: list[StepPush], phis: list[np.ndarray]) -> list[dict]:
-    """Per push: one-step MSE and the rollout's final-state MSE, Chamfer and EMD (m², m, m)."""
+    """Per push: one-step MSE and the rollout's final-state MSE, Chamfer and EMD (m², m, m), and the
+    rollout's Chamfer after each of its steps (`chamfer_by_step`, m: how its error grows)."""
     rolled = rollout_pushes(model, pushes, phis)
     one_step = one_step_errors(model, pushes, phis)
     rows = []
     for p, pred, step_err in zip(pushes, rolled, one_step):
         final, truth = torch.from_numpy(pred[-1]), torch.from_numpy(p.steps.object[-1].astype(np.float64))
+        recorded = torch.from_numpy(p.steps.object.astype(np.float64))
         rows.append({"episode": p.episode, "push": p.index, "material": p.material,
                      "one_step_mse": float(step_err),
                      "rollout_mse": float(mse(final, truth)) if p.steps.correspondence else float("nan"),
                      "rollout_chamfer": float(chamfer(final, truth)),
-                     "rollout_emd": emd(pred[-1], p.steps.object[-1])})
+                     "rollout_emd": emd(pred[-1], p.steps.object[-1]),
+                     "chamfer_by_step": [float(chamfer(torch.from_numpy(pred[k]), recorded[k]))
+                                         for k in range(1, len(pred))]})
     return rows
+
+
+def by_step(rows: list[dict]) -> list[dict]:
+    """Mean rollout Chamfer after each step over the pushes that reach it: [{step, pushes, chamfer}]."""
+    curves = [r["chamfer_by_step"] for r in rows]
+    longest = max((len(c) for c in curves), default=0)
+    out = []
+    for k in range(longest):
+        values = [c[k] for c in curves if len(c) > k]
+        out.append({"step": k + 1, "pushes": len(values), "chamfer": float(np.mean(values))})
+    return out
 
 
 METRICS = ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")

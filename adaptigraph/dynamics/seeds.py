@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from adaptigraph.dynamics.compare import BINS, METRIC, plot_bins
+from adaptigraph.dynamics.compare import BINS, METRIC, plot_bins, plot_steps
 from adaptigraph.dynamics.evaluate import METRICS, per_object
 
 LEVEL = 0.95  # of every interval reported
@@ -61,7 +61,8 @@ def aggregate(results: list[dict], seeds: list[int]) -> dict:
 
     Returns:
         {seeds, property, methods: {name: {metric: mean over seeds, metric_seed_std (None for one seed), per_seed: [...],
-        bins: per property bin the mean over seeds}}, gaps_vs_ours_true_phi: {name: pooled_gap}}
+        bins: per property bin the mean over seeds, by_step: the rollout's Chamfer after each step, the mean
+        over seeds}}, gaps_vs_ours_true_phi: {name: pooled_gap}}
     """
     if len(results) != len(seeds) or not results:
         raise ValueError("aggregate needs one comparison per seed")
@@ -78,6 +79,9 @@ def aggregate(results: list[dict], seeds: list[int]) -> dict:
         bins = [r["methods"][name]["bins"] for r in results]
         out["bins"] = [{"low": bins[0][i]["low"], "high": bins[0][i]["high"], "pushes": bins[0][i]["pushes"],
                         METRIC: float(np.mean([b[i][METRIC] for b in bins]))} for i in range(BINS)]
+        curves = [r["methods"][name].get("by_step", []) for r in results]  # files from before: none
+        out["by_step"] = [{"step": c[0]["step"], "pushes": c[0]["pushes"],
+                           "chamfer": float(np.mean([x["chamfer"] for x in c]))} for c in zip(*curves)]
         methods[name] = out
     reference = [r["methods"]["ours_true_phi"]["rows"] for r in results]
     gaps = {name: pooled_gap(reference, [r["methods"][name]["rows"] for r in results])
@@ -108,14 +112,14 @@ def table(pooled: dict) -> str:
 
 
 def plot(pooled: dict, path: str) -> None:
-    """Rollout Chamfer per method (bars: mean over seeds, error bars: std over seeds; dots: each seed)
-    and per property bin (mean over seeds)."""
+    """Rollout Chamfer per method (bars: mean over seeds, error bars: std over seeds; dots: each seed),
+    per property bin and against the rollout's step (means over seeds)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (left, right, steps) = plt.subplots(1, 3, figsize=(16, 4))
     names = list(pooled["methods"])
     for i, n in enumerate(names):
         m = pooled["methods"][n]
@@ -126,6 +130,8 @@ def plot(pooled: dict, path: str) -> None:
     left.set_title(f"held-out objects, {len(pooled['seeds'])} training seeds")
     plot_bins(right, {n: m["bins"] for n, m in pooled["methods"].items()}, pooled["property"],
               "by property bin (mean over seeds)")
+    plot_steps(steps, {n: m["by_step"] for n, m in pooled["methods"].items()},
+               "against the rollout's step (mean over seeds)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -390,3 +390,17 @@ def test_a_warm_start_needs_the_same_network():
     denser = dataclasses.replace(ROPE, object_neighbours=ROPE.object_neighbours + 4)
     with pytest.raises(ModelInputError, match=f"rope graph has object_neighbours={ROPE.object_neighbours}"):
         warm_start(LearnedSimulator(tiny_config(materials=(denser,))), LearnedSimulator(tiny_config()))
+
+
+def test_the_rollout_error_by_step_ends_at_the_final_state_error_and_counts_the_pushes_that_reach_each_step(model):
+    from adaptigraph.dynamics.evaluate import by_step, evaluate_pushes
+
+    pushes = [synthetic_push(0, steps=5, episode="a"), synthetic_push(1, steps=3, episode="b")]
+    rows = evaluate_pushes(model, pushes, [np.array([0.5])] * 2)
+    assert [len(r["chamfer_by_step"]) for r in rows] == [5, 3]  # one value after each step of each push
+    for r in rows:
+        assert r["chamfer_by_step"][-1] == pytest.approx(r["rollout_chamfer"], rel=1e-12)
+    curve = by_step(rows)
+    assert [c["pushes"] for c in curve] == [2, 2, 2, 1, 1]
+    assert curve[4]["chamfer"] == pytest.approx(rows[0]["rollout_chamfer"], rel=1e-12)
+    assert curve[0]["chamfer"] == pytest.approx(np.mean([r["chamfer_by_step"][0] for r in rows]))

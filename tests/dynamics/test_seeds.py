@@ -51,15 +51,17 @@ def test_aggregate_reports_the_spread_of_each_method_over_seeds():
         summary = lambda r: {m: float(np.mean([x[m] for x in r])) for m in  # noqa: E731
                              ("one_step_mse", "rollout_mse", "rollout_chamfer", "rollout_emd")}
         bins = lambda v: [{"low": i / 4, "high": (i + 1) / 4, "pushes": 1, "rollout_chamfer": v} for i in range(4)]  # noqa: E731
+        steps = lambda v: [{"step": k + 1, "pushes": 2, "chamfer": v * (k + 1)} for k in range(3)]  # noqa: E731
         return {"property": "rope.stiffness", "methods": {
-            "ours_true_phi": {"summary": summary(ours), "rows": ours, "bins": bins(scale)},
-            "separate_gnn": {"summary": summary(sep), "rows": sep, "bins": bins(2 * scale)}}}
+            "ours_true_phi": {"summary": summary(ours), "rows": ours, "bins": bins(scale), "by_step": steps(scale)},
+            "separate_gnn": {"summary": summary(sep), "rows": sep, "bins": bins(2 * scale), "by_step": steps(2 * scale)}}}
 
     pooled = aggregate([result(1.0), result(2.0), result(3.0)], [0, 1, 2])
     ours = pooled["methods"]["ours_true_phi"]
     assert ours["rollout_chamfer"] == pytest.approx(3.0) and ours["rollout_chamfer_seed_std"] == pytest.approx(1.5)
     assert ours["per_seed"] == pytest.approx([1.5, 3.0, 4.5])
     assert pooled["methods"]["separate_gnn"]["bins"][0]["rollout_chamfer"] == pytest.approx(4.0)
+    assert [x["chamfer"] for x in ours["by_step"]] == pytest.approx([2.0, 4.0, 6.0])  # each step's mean over seeds
     gap = pooled["gaps_vs_ours_true_phi"]["separate_gnn"]
     assert gap["mean"] == pytest.approx(2.0) and gap["seeds"] == 3 and gap["low"] == pytest.approx(2.0)
 
