@@ -71,15 +71,14 @@ def evaluate_pushes(model: LearnedSimulator, pushes: list[StepPush], phis: list[
     one_step = one_step_errors(model, pushes, phis)
     rows = []
     for p, pred, step_err in zip(pushes, rolled, one_step):
-        final, truth = torch.from_numpy(pred[-1]), torch.from_numpy(p.steps.object[-1].astype(np.float64))
-        recorded = torch.from_numpy(p.steps.object.astype(np.float64))
+        predicted, recorded = torch.from_numpy(pred), torch.from_numpy(p.steps.object.astype(np.float64))
+        steps = chamfer(predicted[1:], recorded[1:]).tolist()  # [S]: after each step, the last the final state's
         rows.append({"episode": p.episode, "push": p.index, "material": p.material,
                      "one_step_mse": float(step_err),
-                     "rollout_mse": float(mse(final, truth)) if p.steps.correspondence else float("nan"),
-                     "rollout_chamfer": float(chamfer(final, truth)),
+                     "rollout_mse": float(mse(predicted[-1], recorded[-1])) if p.steps.correspondence else float("nan"),
+                     "rollout_chamfer": steps[-1],
                      "rollout_emd": emd(pred[-1], p.steps.object[-1]),
-                     "chamfer_by_step": [float(chamfer(torch.from_numpy(pred[k]), recorded[k]))
-                                         for k in range(1, len(pred))]})
+                     "chamfer_by_step": steps})
     return rows
 
 
