@@ -65,6 +65,8 @@ def main() -> None:
     parser.add_argument("--objects", type=int, help="the first N held-out ropes only (default: all)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", help="write the figures as JSON here")
+    parser.add_argument("--landscapes", help="write every rope's costs on the grid here (.npz: grid, truth, before, "
+                        "check and one array per objective, [ropes, grid points]) to try other estimators offline")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
@@ -97,6 +99,11 @@ def main() -> None:
                                       "at_edge": edge, "after": float(after.mean()), "bins": bins}
         print(f"{name:18s} {rho:8.3f} {np.abs(estimate - truth).mean():6.3f} {edge:7.2f} {after.mean() * 1e3:11.2f}  "
               + "  ".join(f"{b * 1e3:.1f}->{a * 1e3:.1f}" for b, a in bins))
+    print("held-out mm by quartile at the true φ: " + "  ".join(
+        f"{before[quartile == b].mean() * 1e3:.1f}->{at_truth[quartile == b].mean() * 1e3:.1f}" for b in range(BINS)))
+    if args.landscapes:
+        np.savez(args.landscapes, grid=grid[:, 0], truth=truth, before=before, check=check,
+                 **{name: np.array([r[name] for r in rows]) for name in OBJECTIVES})
     print(f"{(time.perf_counter() - started) / 60:.1f} min")
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1, default=float))

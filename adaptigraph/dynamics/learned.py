@@ -94,6 +94,9 @@ def denormalize_phi(scales, unit_values) -> np.ndarray:
     return np.asarray([from_unit(float(u), s.low, s.high, s.log) for s, u in zip(scales, unit_values)], np.float64)
 
 
+GATE_OFFSET = 2.0  # the deformation gate's logit offset: an untrained gate keeps 88% of a deformation
+
+
 class LearnedSimulator(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -105,8 +108,14 @@ class LearnedSimulator(nn.Module):
             raise ModelInputError(f"material(s) {rigid} move rigidly: the model needs rigid_motion (its rigid head)")
         self.network = GraphNetwork(self.node_features, self.edge_features, config.hidden,
                                     config.propagation_steps, config.mlp_layers, config.layer_norm,
-                                    config.global_context, 3 * config.rigid_motion,
+                                    config.global_context, (3 + self.gated) * config.rigid_motion,
                                     3 * (config.rigid_fit and config.rigid_motion and any(self.rigid.values())))
+
+    @property
+    def gated(self) -> bool:
+        """Whether deformable objects' steps go through the deformation gate (`ModelConfig.deformation_gate`)."""
+        c = self.config
+        return c.deformation_gate and c.rigid_motion and c.rigid_fit and not all(self.rigid.values())
 
     @property
     def device(self) -> torch.device:
@@ -278,10 +287,15 @@ class LearnedSimulator(nn.Module):
             rigid_graph = torch.tensor([self.rigid[m] for m in state.materials], device=out.device)
             rigid = rigid_graph[objects]
             if peak:  # a rigid object's motion is decoded from its peak latents too
-                motion = torch.where(rigid_graph[:, None], peak[0], motion)
+                motion = torch.cat([torch.where(rigid_graph[:, None], peak[0], motion[:, :3]), motion[:, 3:]], dim=1)
             if self.config.rigid_fit:
-                out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion, objects)
-                if bool(rigid.any()):
+                gate = motion[:, 3] if self.gated else None
+                out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion[:, :3], objects)
+                if gate is not None:  # rigid objects: the fitted motion alone (g = 0)
+                    fitted = self.fitted_rigid(state, out, objects)
+                    g = torch.sigmoid(gate + GATE_OFFSET).masked_fill(rigid_graph, 0.0)[objects]
+                    out = fitted + g[:, None] * (out - fitted)
+                elif bool(rigid.any()):
                     out = torch.where(rigid[:, None], self.fitted_rigid(state, out, objects), out)
             else:
                 out = (out[: state.objects.shape[1]] * ~rigid[:, None]  # a rigid object does not deform

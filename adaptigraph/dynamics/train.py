@@ -64,7 +64,7 @@ def normalization_from(pushes: list[StepPush], model: LearnedSimulator, seed: in
 
 
 ARCHITECTURE = ("history", "hidden", "propagation_steps", "mlp_layers", "layer_norm", "global_context", "rigid_motion",
-                "rigid_fit", "tool_lookahead")  # what a warm start must share with its base model
+                "rigid_fit", "deformation_gate", "tool_lookahead")  # what a warm start must share with its base model
 GRAPH = ("object_radius", "object_neighbours", "tool_radius", "tool_neighbours", "tool_travel")  # ... per material
 FIRST_NODE_LAYER = "network.node_encoder.0.weight"
 

@@ -34,7 +34,7 @@ class Adaptation:
     def as_dict(self) -> dict:
         e = self.estimate
         return {"phi": self.properties, "phi_normalized": e.phi.tolist(), "std": e.std.tolist(),
-                "belief_mean": e.mean.tolist(), "cost": e.cost, "error_before": self.error_before,
+                "belief_mean": e.mean.tolist(), "best_trial": None if e.best is None else e.best.tolist(), "cost": e.cost, "error_before": self.error_before,
                 "error_after": self.error_after, "checked_on": self.checked_on,
                 "outside_training_range": e.outside_training_range, "at_domain_edge": e.at_domain_edge,
                 "truth": self.truth, "seconds": e.seconds,
@@ -96,6 +96,8 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
                             outside_training_range=False, at_domain_edge=False)
     estimate.phi, estimate.mean = full(estimate.phi)[0], full(estimate.mean)[0]
     estimate.std = full(estimate.std)[0]
+    if estimate.best is not None:
+        estimate.best = full(estimate.best)[0]
     for i in fixed:
         estimate.std[i] = 0.0
     estimate.trials = [(full(np.asarray(x))[0].tolist(), c) for x, c in estimate.trials]

@@ -33,7 +33,15 @@ class SearchConfig:
     # Two: after the 6 x 6 grid the GP's 14 trials land within 0.01 of a smooth bowl's minimum, CMA-ES's
     # within 0.01-0.09 (14 trials are two of its generations); the GP's asks cost ~50 ms each (measured)
     seed: int = 0
-    temperature: float = 0.05  # τ of the belief π(φ) ∝ E_push[exp(-cost / (τ · min cost))]
+    temperature: float = 0.4  # τ of the belief π(φ) ∝ exp(-(C(φ) - C*) / (τ C*)), C the mean cost over pushes.
+    # Chosen on the tuning base (quick, data seed 0, training seeds 0 and 1, 40 held-out ropes, 3 pushes):
+    # Spearman of the belief mean 0.869 / 0.839 at 0.05, 0.914 / 0.870 at 0.2, 0.923 / 0.877 at 0.4, with
+    # the held-out error after adaptation 19.4 / 19.4, 18.9 / 19.3, 18.7 / 19.4 mm (bench/README.md)
+    estimate: str = "auto"  # mean (the belief's mean) | best (the best trial's φ) | auto: mean for one property,
+    # whose 40-point grid resolves the belief, best for several (a 6-per-dimension grid is 0.28 apart; the
+    # sampler's trials close in between its points). A best trial on a noisy landscape lands on one of its
+    # dips: on the tuning base the grid's best ranked stiffness at Spearman 0.865 / 0.811 (held-out error
+    # after adaptation 19.0 / 19.8 mm)
     grid: int = 40  # belief grid points for one property: 0.036 apart
     grid_many: int = 6  # ... per dimension for several (6 x 6 for two, 0.28 apart): the startup itself when it
     # fits, so the belief and the landscape cost no evaluations beyond the trials (a 15 x 15 grid was 225 more)
@@ -41,16 +49,17 @@ class SearchConfig:
 
 @dataclass
 class Estimate:
-    phi: np.ndarray  # [P] normalized best φ
-    cost: float
+    phi: np.ndarray  # [P] normalized estimate: the belief's mean or the best trial (SearchConfig.estimate)
+    cost: float  # the least mean cost over pushes any trial reached (at `best`)
     mean: np.ndarray  # [P] belief mean, normalized
     std: np.ndarray  # [P] belief standard deviation, normalized
     outside_training_range: bool  # the estimate lies outside [0, 1] in some property
-    at_domain_edge: bool  # ... or at the edge of the searched domain: the model cannot tell
+    at_domain_edge: bool  # the best trial lies at the edge of the searched domain: the model cannot tell
     trials: list[tuple[list[float], float]] = field(default_factory=list)  # (φ, cost) in trial order
     grid: np.ndarray | None = None  # [G, P] belief grid, normalized
     grid_costs: np.ndarray | None = None  # [G] mean cost on the grid: the error landscape
     seconds: float = 0.0
+    best: np.ndarray | None = None  # [P] normalized φ of the best trial
 
 
 def make_sampler(config: SearchConfig, dims: int, startup: int | None = None):
@@ -79,19 +88,23 @@ def grid_points(dims: int, config: SearchConfig) -> np.ndarray:
 
 
 def belief(per_push: Callable[[np.ndarray], np.ndarray], dims: int, config: SearchConfig):
-    """Mean and std of π(φ) ∝ mean_push exp(-c_push(φ) / (τ c*)) on a grid over the searched domain.
+    """Mean and std of π(φ) ∝ exp(-(C(φ) - C*) / (τ C*)) on a grid over the searched domain, C the mean
+    cost over pushes and C* its least value on the grid.
 
-    Costs are scaled by the best grid cost c*, so τ is relative and the belief's width does not
-    depend on the object's size or the unit of the cost.
+    Every push's evidence counts (a product over pushes, as for independent observations); scaled by
+    C*, τ is relative, so the belief's width depends neither on the object's size nor on the cost's
+    unit. (A mixture over pushes, the mean of each push's exp(-c / (τ C*)), let one push that fits
+    any φ decide: on the tuning base its mean ranked held-out ropes' stiffness at Spearman 0.75 / 0.73 at
+    τ = 0.05 and 0.870 / 0.874 at τ = 0.4, against the product's 0.869 / 0.839 and 0.923 / 0.877.)
     """
     grid = grid_points(dims, config)
-    costs = per_push(grid)  # [G, J]
-    scale = max(costs.mean(axis=1).min(), 1e-12) * config.temperature
-    weights = np.exp(-(costs - costs.min()) / scale).mean(axis=1)
+    costs = per_push(grid).mean(axis=1)  # [G]
+    scale = max(costs.min(), 1e-12) * config.temperature
+    weights = np.exp(-(costs - costs.min()) / scale)
     weights /= weights.sum()
     mean = weights @ grid
     std = np.sqrt(np.maximum(weights @ (grid - mean) ** 2, 0.0))
-    return mean, std, grid, costs.mean(axis=1)
+    return mean, std, grid, costs
 
 
 def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], config: SearchConfig,
@@ -100,6 +113,7 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    estimate_kind(config, len(names))  # an unknown kind fails before any evaluation
     started = time.perf_counter()
     # The GP's small NumPy/SciPy linear algebra runs on a single BLAS thread: threaded, the idle OpenBLAS
     # workers keep spinning after each ask and take the cores from the model's next evaluation. A
@@ -152,8 +166,16 @@ def _search(per_push, names, config, storage, study_name, started) -> Estimate:
             trials.append((x.tolist(), float(c)))
     best = min(trials, key=lambda t: t[1])
     mean, std, grid, landscape = belief(remembered, len(names), config)
-    phi = np.asarray(best[0])
+    top = np.asarray(best[0])
+    phi = mean.copy() if estimate_kind(config, dims) == "mean" else top
     return Estimate(phi=phi, cost=best[1], mean=mean, std=std,
                     outside_training_range=bool(np.any((phi < 0) | (phi > 1))),
-                    at_domain_edge=bool(np.any((phi < low + EDGE) | (phi > high - EDGE))),
-                    trials=trials, grid=grid, grid_costs=landscape, seconds=time.perf_counter() - started)
+                    at_domain_edge=bool(np.any((top < low + EDGE) | (top > high - EDGE))),
+                    trials=trials, grid=grid, grid_costs=landscape, seconds=time.perf_counter() - started, best=top)
+
+
+def estimate_kind(config: SearchConfig, dims: int) -> str:
+    """What the estimate is: the belief's mean or the best trial (`SearchConfig.estimate`)."""
+    if config.estimate not in ("auto", "mean", "best"):
+        raise ValueError(f"unknown estimate {config.estimate!r} (auto | mean | best)")
+    return ("mean" if dims == 1 else "best") if config.estimate == "auto" else config.estimate

@@ -314,10 +314,11 @@ def test_rigid_motion_keeps_translation_equivariance_batching_and_phi_sensitivit
 
 
 def test_the_rigid_part_of_a_step_is_a_planar_rigid_motion_about_the_centroid():
-    """With the per-particle decoder silenced, each object moves as a first-order rigid motion in the
-    table plane: one translation, and the rest perpendicular to the arm from its centroid."""
+    """Without the deformation gate and with the per-particle decoder silenced, each object moves as a
+    first-order rigid motion in the table plane: one translation, and the rest perpendicular to the arm
+    from its centroid."""
     torch.manual_seed(2)
-    m = LearnedSimulator(tiny_config(rigid_motion=True)).eval()
+    m = LearnedSimulator(tiny_config(rigid_motion=True, deformation_gate=False)).eval()
     with torch.no_grad():
         for p in m.network.decoder.parameters():
             p.zero_()

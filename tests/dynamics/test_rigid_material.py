@@ -216,3 +216,38 @@ def test_a_boxs_targets_move_with_its_noisy_input_and_a_ropes_stay_true():
         assert np.linalg.det(rot) == pytest.approx(1.0)
         assert torch.equal(moved[:, block, 2], true[:, block, 2])
     assert boxes == 20
+
+
+def test_the_deformation_gate_moves_a_closed_rope_rigidly_and_an_open_one_as_without_the_gate():
+    """A deformable object's step is its fitted rigid motion plus g times the rest: at g = 0 the rope keeps
+    every distance (in the table plane), at g = 1 the step is the ungated model's; a box beside it stays rigid."""
+    torch.manual_seed(0)
+    config = ModelConfig(materials=(BOX, ROPE), hidden=16, propagation_steps=2, mlp_layers=1, deformation_gate=False)
+    plain = LearnedSimulator(config).eval()
+    gated = LearnedSimulator(dataclasses.replace(config, deformation_gate=True)).eval()
+    assert gated.gated and not plain.gated
+    state = _state(np.random.default_rng(0))
+    future = state.tools[-1] + torch.tensor([[0.0, 0.01, 0.0]])
+    with torch.no_grad():
+        gated.load_state_dict({k: v if v.shape == gated.state_dict()[k].shape else gated.state_dict()[k]
+                               for k, v in plain.state_dict().items()}, strict=False)
+        last = gated.network.graph_decoder[-1]
+        last.weight[:3], last.bias[:3] = plain.network.graph_decoder[-1].weight, plain.network.graph_decoder[-1].bias
+        last.weight[3] = 0.0
+        reference = plain.step(state, future)
+        rope = slice(77, None)
+        for bias, check in ((-1e4, "rigid"), (1e4, "plain")):
+            last.bias[3] = bias
+            out = gated.step(state, future)
+            start, end = state.objects[-1][rope].numpy(), out[rope].numpy()
+            d0 = np.linalg.norm(start[:, None] - start[None], axis=2)
+            d1 = np.linalg.norm(end[:, None] - end[None], axis=2)
+            if check == "rigid":
+                assert np.abs(d1 - d0).max() < 1e-9 and np.abs(end - start).max() > 1e-4
+                assert np.allclose(end[:, 2], start[:, 2])
+            else:
+                assert torch.allclose(out[rope], reference[rope], atol=1e-12)
+                assert np.abs(d1 - d0).max() > 1e-6
+            box0, box1 = state.objects[-1][:77].numpy(), out[:77].numpy()
+            b0 = np.linalg.norm(box0[:, None] - box0[None], axis=2)
+            assert np.abs(np.linalg.norm(box1[:, None] - box1[None], axis=2) - b0).max() < 1e-9

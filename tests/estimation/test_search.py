@@ -57,7 +57,31 @@ def test_beyond_the_training_range_is_flagged_and_the_domain_edge_too():
     outside = search(Bowl([1.12]), ["s"], SearchConfig(trials=20, seed=0))
     assert outside.outside_training_range and not outside.at_domain_edge
     beyond = search(Bowl([3.0]), ["s"], SearchConfig(trials=20, seed=0))
-    assert beyond.at_domain_edge and beyond.phi[0] > 1.15
+    # the best trial is at the edge, flagged; the belief mean leans towards it (a broad belief: the costs
+    # change little against their level there)
+    assert beyond.at_domain_edge and beyond.best[0] > 1.15 and beyond.phi[0] > 0.6
+
+
+def test_one_propertys_estimate_is_the_belief_mean_and_several_the_best_trial():
+    """The belief weighs every push's evidence (a product over pushes): a push that fits every φ equally
+    leaves it where the others put it, and one estimate is its mean, another the best trial on request."""
+    def costs(candidates):  # push 0 has its minimum at 0.3, push 1 at 0.7, push 2 is flat
+        x = candidates[:, 0]
+        return np.stack([0.01 + (x - 0.3) ** 2, 0.01 + 0.5 * (x - 0.7) ** 2, np.full_like(x, 0.02)], axis=1)
+
+    est = search(costs, ["s"], SearchConfig(trials=40, seed=0))
+    grid = np.linspace(-0.2, 1.2, 40)
+    mean_cost = costs(grid[:, None]).mean(axis=1)
+    w = np.exp(-(mean_cost - mean_cost.min()) / (SearchConfig().temperature * mean_cost.min()))
+    assert est.phi[0] == pytest.approx((w @ grid) / w.sum(), abs=1e-12) and est.phi[0] == est.mean[0]
+    assert abs(est.phi[0] - (0.3 + 0.5 * 0.7) / 1.5) < 0.02  # the weighted minimum of the two informative pushes
+    assert est.best[0] in grid and est.cost == min(c for _, c in est.trials)
+    best = search(costs, ["s"], SearchConfig(trials=40, seed=0, estimate="best"))
+    assert best.phi[0] == best.best[0] == est.best[0]
+    two = search(Bowl([0.63, 0.21]), ["a", "b"], SearchConfig(trials=50, seed=0))
+    assert np.array_equal(two.phi, two.best)
+    with pytest.raises(ValueError, match="unknown estimate 'median'"):
+        search(costs, ["s"], SearchConfig(trials=10, estimate="median"))
 
 
 def test_same_seed_same_estimate():
