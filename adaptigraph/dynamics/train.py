@@ -188,13 +188,17 @@ def train(model_config: ModelConfig, config: TrainConfig, train_pushes: list[Ste
     """Train a model; with `checkpoint`, resume from it if present and update it after every epoch.
 
     With `init`, start from that model's weights and input scales (`warm_start`) instead of a random
-    draw: a model retrained after an effect was added learns the new input and keeps the rest.
+    draw: a model retrained after an effect was added learns the new input and keeps the rest. Its
+    network is the base model's (the `ARCHITECTURE` settings are taken from it), so a base model
+    trained before a default changed still warm-starts.
 
     Raises:
         TrainingDiverged: a NaN/inf loss, naming the epoch and batch (the checkpoint keeps the last good epoch).
     """
     torch.set_num_threads(config.threads)
     device = pick_device(config.device)
+    if init is not None:
+        model_config = replace(model_config, **{name: getattr(init.config, name) for name in ARCHITECTURE})
     model_config = with_phi_means(model_config, train_pushes)
     model = LearnedSimulator(model_config)
     norm = init.config.normalization if init is not None else normalization_from(train_pushes, model, config.seed)

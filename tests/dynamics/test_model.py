@@ -381,6 +381,13 @@ def test_a_warm_start_predicts_what_its_base_predicts_until_it_trains():
         assert warm.model.network.node_encoder[0].weight[:, column].abs().max() > 0
 
 
+def test_a_warm_start_keeps_its_base_models_network_when_the_defaults_changed():
+    config = TrainConfig(epochs=1, batch_size=4, threads=1)
+    base = train(tiny_config(deformation_gate=False), config, PUSHES[:5], PUSHES[5:], progress=False).model
+    warm = train(tiny_config(), config, PUSHES[:5], PUSHES[5:], progress=False, init=base).model
+    assert tiny_config().deformation_gate and not warm.config.deformation_gate and not warm.gated
+
+
 def test_a_warm_start_needs_the_same_network():
     from adaptigraph.dynamics.train import warm_start
 
