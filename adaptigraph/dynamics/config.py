@@ -79,11 +79,11 @@ class ModelConfig:
     rigid_fit: bool = True  # a rigid material's step is the planar rigid motion that best fits (least squares)
     # per-particle displacements, the graph head's motion included: each particle near the tool pushes, and the
     # turn follows from where it sits on the object (from its mean latent alone the box learned no turn at all)
-    deformation_gate: bool = True  # a deformable object's step is the planar rigid motion that best fits its
-    # particles' displacements plus g times the rest, g in (0, 1) decoded per object from its mean latent: a
-    # stiff rope can move exactly rigidly (its per-particle bending, however small per step, grew along a
-    # rollout: the stiffest ropes rolled out worse with their true φ than with the mean) while a soft one keeps
-    # every deformation. Quick, data seed 0, 40 held-out ropes, training seeds 0 / 1: rollouts with the true φ
+    deformation_gate: bool = True  # (with rigid_motion and rigid_fit) a deformable object's step is the planar
+    # rigid motion that best fits its particles' displacements plus g times the rest, g in (0, 1) decoded per
+    # object from its mean latent: a stiff rope can move exactly rigidly (its per-particle bending, however
+    # small per step, grew along a rollout: the stiffest ropes rolled out worse with their true φ than with the
+    # mean) while a soft one keeps every deformation. Quick, data seed 0, 40 held-out ropes, training seeds 0 / 1: rollouts with the true φ
     # 28.2 -> 19.3 / 18.9 mm, the stiffest quartile 37.5 -> 15.4 / 18.2 mm (bench/README.md)
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)

@@ -113,17 +113,17 @@ def search(per_push: Callable[[np.ndarray], np.ndarray], names: list[str], confi
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    estimate_kind(config, len(names))  # an unknown kind fails before any evaluation
+    kind = estimate_kind(config, len(names))  # an unknown kind fails before any evaluation
     started = time.perf_counter()
     # The GP's small NumPy/SciPy linear algebra runs on a single BLAS thread: threaded, the idle OpenBLAS
     # workers keep spinning after each ask and take the cores from the model's next evaluation. A
     # single-candidate rollout took ~130 ms after an ask and 61 ms alone (2 cores, measured); Optuna's
     # own OPENBLAS_NUM_THREADS switch comes too late once NumPy has loaded its BLAS.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _search(per_push, names, config, storage, study_name, started)
+        return _search(per_push, names, config, storage, study_name, started, kind)
 
 
-def _search(per_push, names, config, storage, study_name, started) -> Estimate:
+def _search(per_push, names, config, storage, study_name, started, kind: str) -> Estimate:
     import optuna
 
     low, high = -config.extension, 1.0 + config.extension
@@ -167,7 +167,7 @@ def _search(per_push, names, config, storage, study_name, started) -> Estimate:
     best = min(trials, key=lambda t: t[1])
     mean, std, grid, landscape = belief(remembered, len(names), config)
     top = np.asarray(best[0])
-    phi = mean.copy() if estimate_kind(config, dims) == "mean" else top
+    phi = mean.copy() if kind == "mean" else top
     return Estimate(phi=phi, cost=best[1], mean=mean, std=std,
                     outside_training_range=bool(np.any((phi < 0) | (phi > 1))),
                     at_domain_edge=bool(np.any((top < low + EDGE) | (top > high - EDGE))),
