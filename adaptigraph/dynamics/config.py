@@ -83,8 +83,8 @@ class ModelConfig:
     # rigid motion that best fits its particles' displacements plus g times the rest, g in (0, 1) decoded per
     # object from its mean latent: a stiff rope can move exactly rigidly (its per-particle bending, however
     # small per step, grew along a rollout: the stiffest ropes rolled out worse with their true φ than with the
-    # mean) while a soft one keeps every deformation. Quick, data seed 0, 40 held-out ropes, training seeds 0 / 1: rollouts with the true φ
-    # 28.2 -> 19.3 / 18.9 mm, the stiffest quartile 37.5 -> 15.4 / 18.2 mm (bench/README.md)
+    # mean) while a soft one keeps every deformation. Quick, data seed 0, 40 held-out ropes, training seeds 0 / 1:
+    # rollouts with the true φ 28.2 -> 19.3 / 18.9 mm, the stiffest quartile 37.5 -> 15.4 / 18.2 mm (bench/README.md)
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
     normalization: Normalization = field(default_factory=Normalization)
 
