@@ -35,7 +35,8 @@ class Adaptation:
         e = self.estimate
         return {"phi": self.properties, "phi_normalized": e.phi.tolist(), "std": e.std.tolist(),
                 "belief_mean": e.mean.tolist(), "best_trial": None if e.best is None else e.best.tolist(),
-                "cost": e.cost, "error_before": self.error_before, "error_after": self.error_after, "checked_on": self.checked_on,
+                "cost": e.cost, "error_before": self.error_before, "error_after": self.error_after,
+                "checked_on": self.checked_on,
                 "outside_training_range": e.outside_training_range, "at_domain_edge": e.at_domain_edge,
                 "truth": self.truth, "seconds": e.seconds,
                 "truth_normalized": None if self.truth_normalized is None else self.truth_normalized.tolist()}
