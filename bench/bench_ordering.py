@@ -76,15 +76,19 @@ def main() -> None:
         s["seed"], s["model"] = seed, uri
         report["estimation"].append(s)
         bins = "  ".join(f"[{b['low']:.2f},{b['high']:.2f}) n={b['objects']}: {b['error_before'] * 1e3:.1f} -> "
-                         f"{b['error_after'] * 1e3:.1f}" for b in s["bins"])
+                         f"{b['error_after'] * 1e3:.1f} (true φ {b['error_truth'] * 1e3:.1f}; change "
+                         f"[{b['change_interval'][0] * 1e3:+.1f}, {b['change_interval'][1] * 1e3:+.1f}])"
+                         for b in s["bins"])
         print(f"seed {seed}: {s['objects']} held-out ropes from {args.pushes} pushes: Spearman "
               f"{s['spearman'][0]:.3f}, mean |Δφ| {s['abs_error_normalized'][0]:.3f}; held-out Chamfer "
               f"{s['error_before'] * 1e3:.1f} -> {s['error_after'] * 1e3:.1f} mm; by stiffness bin {bins}; "
               f"{s['seconds_per_object']:.2f} s per object")
     rhos = [s["spearman"][0] for s in report["estimation"]]
-    worse = sum(b["error_after"] > b["error_before"] for s in report["estimation"] for b in s["bins"] if b["objects"])
+    cells = [b for s in report["estimation"] for b in s["bins"] if b["objects"]]
+    worse = sum(b["error_after"] > b["error_before"] for b in cells)
+    surely = sum(b["change_interval"][0] > 0 for b in cells)  # raised, the paired interval above zero
     print(f"Spearman over seeds: {np.mean(rhos):.3f} (min {np.min(rhos):.3f}); bins where adaptation raised the "
-          f"error: {worse} of {sum(b['objects'] > 0 for s in report['estimation'] for b in s['bins'])}; "
+          f"error: {worse} of {len(cells)}, with the interval above zero: {surely}; "
           f"{(time.perf_counter() - started) / 60:.1f} min in all")
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1, default=float))

@@ -86,6 +86,11 @@ class ModelConfig:
     # mean) while a soft one keeps every deformation. Quick, data seed 0, 40 held-out ropes, training seeds 0 / 1:
     # rollouts with the true φ 28.2 -> 19.3 / 18.9 mm, the stiffest quartile 37.5 -> 15.4 / 18.2 mm (bench/README.md)
     tool_lookahead: bool = True  # tool edges also carry receiver − the tool's next position: contact is explicit
+    tool_contact: bool = True  # rollouts keep a deformable object's particles out of a stick (`kept_out`), so a
+    # push never passes through what it meets (not trained through: `train.k_step_loss`). Quick, tuning data seed
+    # 0, training seed 0, 40 held-out ropes: rollouts with the true φ 19.27 -> 19.14 mm, the mean φ 22.83 -> 22.76,
+    # the held-out error after adaptation from 3 pushes 18.7 -> 18.5 mm, its Spearman 0.923 either way; pushes
+    # carried > 6 cm 31.0 mm either way: the rope lost over long carries is not lost through the stick
     normalization: Normalization = field(default_factory=Normalization)
 
     @property
@@ -118,6 +123,7 @@ class ModelConfig:
         data.setdefault("rigid_motion", False)
         data.setdefault("rigid_fit", False)
         data.setdefault("deformation_gate", False)
+        data.setdefault("tool_contact", False)
         return cls(materials=tuple(materials), normalization=norm, **data)
 
 

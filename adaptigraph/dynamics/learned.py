@@ -28,6 +28,8 @@ class State:
     object_counts, tool_counts: per graph N_g and M_g.
     materials: per graph the material name.
     phi: [G, P_slots] normalized properties placed in the model's property slots (zeros elsewhere).
+    contact: [G] m, per graph the radius about each tool particle's vertical axis that its object's
+    particles stay out of (`steps.contact_radius`; 0: no rule); None: no rule for any graph.
     """
 
     objects: torch.Tensor
@@ -36,24 +38,26 @@ class State:
     tool_counts: list[int]
     materials: list[str]
     phi: torch.Tensor
+    contact: torch.Tensor | None = None
 
     def head(self, graphs: int) -> State:
         """The first `graphs` graphs of the batch."""
         objects, tools = sum(self.object_counts[:graphs]), sum(self.tool_counts[:graphs])
         return State(self.objects[:, :objects], self.tools[:, :tools], self.object_counts[:graphs],
-                     self.tool_counts[:graphs], self.materials[:graphs], self.phi[:graphs])
+                     self.tool_counts[:graphs], self.materials[:graphs], self.phi[:graphs],
+                     None if self.contact is None else self.contact[:graphs])
 
     def to(self, device: torch.device) -> State:
         """The same batch on `device` (itself when already there)."""
         if self.objects.device == device:
             return self
         return State(self.objects.to(device), self.tools.to(device), self.object_counts, self.tool_counts,
-                     self.materials, self.phi.to(device))
+                     self.materials, self.phi.to(device), None if self.contact is None else self.contact.to(device))
 
     def advanced(self, objects_next: torch.Tensor, tools_next: torch.Tensor) -> State:
         """The state one step later: histories shifted by one."""
         return State(torch.cat([self.objects[1:], objects_next[None]]), torch.cat([self.tools[1:], tools_next[None]]),
-                     self.object_counts, self.tool_counts, self.materials, self.phi)
+                     self.object_counts, self.tool_counts, self.materials, self.phi, self.contact)
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,8 @@ def denormalize_phi(scales, unit_values) -> np.ndarray:
     return np.asarray([from_unit(float(u), s.low, s.high, s.log) for s, u in zip(scales, unit_values)], np.float64)
 
 
+CONTACT_SLACK = 1e-6  # m: a particle this close to the tool's circle is on it (where the contact rule left it
+# last step, up to rounding), not inside it: it is swept on, never moved radially to the far side
 GATE_OFFSET = 2.0  # the deformation gate's logit offset: an untrained gate keeps 88% of a deformation
 
 
@@ -302,7 +308,57 @@ class LearnedSimulator(nn.Module):
                        + self.rigid_displacement(state, motion, objects, rigid))
         else:
             out = out[: state.objects.shape[1]]
-        return state.objects[-1] + out * self.config.normalization.velocity
+        nxt = state.objects[-1] + out * self.config.normalization.velocity
+        return self.kept_out(state, tools_next, nxt) if self.config.tool_contact else nxt
+
+    def kept_out(self, state: State, tools_next: torch.Tensor, objects_next: torch.Tensor) -> torch.Tensor:
+        """`objects_next` [No, 3] m with every particle of a deformable object kept out of the tool (a vertical
+        cylinder of radius `state.contact` about each tool particle; the table plane only, z untouched).
+
+        Swept, in the tool's frame: a particle whose path this step, from where it was relative to the
+        tool to where the network put it, enters the disc stops at the entry point on the circle and then
+        slides along it by its remaining tangential motion (frictionless), so a stick pushes what it meets
+        ahead of itself and grazes past what it passes, however far it travels in a step. A particle that
+        began inside (noisy measurements) is moved radially to the circle. Rigid objects are left to their
+        rigid motion. Continuous in the prediction; particles that never meet the tool are untouched.
+        """
+        if state.contact is None:
+            return objects_next
+        dtype, device = objects_next.dtype, objects_next.device
+        deformable = torch.tensor([not self.rigid[m] for m in state.materials], device=device)
+        radius = state.contact.to(device=device, dtype=dtype) * deformable
+        if not bool((radius > 0).any()):
+            return objects_next
+        counts = torch.tensor(state.object_counts, device=device)
+        tool_counts = torch.tensor(state.tool_counts, device=device)
+        graph_of = torch.repeat_interleave(torch.arange(len(counts), device=device), counts)
+        first_tool = torch.cumsum(tool_counts, 0) - tool_counts
+        q0, p0, p1 = state.objects[-1, :, :2].to(dtype), state.tools[-1, :, :2].to(dtype), tools_next[:, :2].to(dtype)
+        planar = objects_next[:, :2]
+        for k in range(int(tool_counts.max()) if len(tool_counts) else 0):
+            r = torch.where(tool_counts > k, radius, torch.zeros_like(radius))[graph_of]  # [No]
+            mine = r > 0
+            if not bool(mine.any()):
+                continue
+            tool = (first_tool + k).clamp_max(max(len(p1) - 1, 0))[graph_of]
+            rel0, rel1 = q0 - p0[tool], planar - p1[tool]
+            w = rel1 - rel0
+            a, b = (w * w).sum(1), 2 * (rel0 * w).sum(1)
+            began_inside = rel0.norm(dim=1) < r - CONTACT_SLACK
+            c = ((rel0 * rel0).sum(1) - r * r).clamp_min(0) * ~began_inside - began_inside.to(dtype)  # < 0: inside
+            root = (b * b - 4 * a * c).clamp_min(1e-30).sqrt()
+            s = (-b - root) / (2 * a).clamp_min(1e-30)  # first time along the path at the circle
+            enters = mine & (c >= 0) & (a > 0) & (b * b - 4 * a * c > 0) & (s >= 0) & (s <= 1)
+            entry = rel0 + s.clamp(0, 1)[:, None] * w
+            tangent = torch.stack([-entry[:, 1], entry[:, 0]], 1) / r.clamp_min(1e-30)[:, None]
+            slid = entry + ((1 - s.clamp(0, 1)) * (w * tangent).sum(1))[:, None] * tangent
+            swept = slid * (r / slid.norm(dim=1).clamp_min(1e-30))[:, None]
+            norm1 = rel1.norm(dim=1)
+            inside = mine & (c < 0) & (norm1 < r)
+            radial = rel1 * (r / norm1.clamp_min(1e-30))[:, None]
+            moved = p1[tool] + torch.where(enters[:, None], swept, radial)
+            planar = torch.where((enters | inside)[:, None], moved, planar)  # the others bit for bit
+        return torch.cat([planar, objects_next[:, 2:]], 1)
 
     def fitted_rigid(self, state: State, displacement: torch.Tensor, graph_of: torch.Tensor) -> torch.Tensor:
         """[No, 3] displacement units: per graph, the planar rigid motion closest in least squares to the

@@ -38,21 +38,34 @@ class PushSteps:
     """The states of one push at its model steps.
 
     object: [S + 1, N, 3] m; tool: [S + 1, M, 3] m; correspondence as in the file.
+    contact: m, the radius about each tool particle that keeps the object's particles out (`contact_radius`;
+    0: no such rule).
     """
 
     object: np.ndarray
     tool: np.ndarray
     correspondence: bool
+    contact: float = 0.0
 
     @property
     def steps(self) -> int:
         return len(self.object) - 1
 
 
-def cut_push(push: Push, travel: float) -> PushSteps:
+def contact_radius(tool: str, tool_radius: float) -> float:
+    """m: how far from a tool particle's vertical axis the object's particles must stay, for a tool of the
+    spec's kind `tool` and radius `tool_radius`: a stick is a vertical cylinder, so its radius (the object's
+    own thickness is not in the files: the rule never pushes a particle further than the truth has it);
+    0 for a board or a gripper (no rule)."""
+    return float(tool_radius) if tool == "stick" else 0.0
+
+
+def cut_push(push: Push, travel: float, contact: float = 0.0) -> PushSteps:
     idx = step_frames(push.tool, travel)
-    return PushSteps(object=push.object[idx], tool=push.tool[idx], correspondence=push.correspondence)
+    return PushSteps(object=push.object[idx], tool=push.tool[idx], correspondence=push.correspondence,
+                     contact=contact)
 
 
 def cut_episode(episode: Episode, travel: float) -> list[PushSteps]:
-    return [cut_push(p, travel) for p in episode.pushes]
+    contact = contact_radius(episode.tool, episode.tool_radius)
+    return [cut_push(p, travel, contact) for p in episode.pushes]

@@ -116,6 +116,11 @@ def k_step_loss(model: LearnedSimulator, windows: Windows, chosen, noise: float 
     far as every window of the batch has one, without gradient) and carry no loss; nor do padded steps
     past a push's end."""
     state, futures, targets = windows.batch(chosen, noise, generator, rigid_noise=rigid_noise, noise_low=noise_low)
+    # the contact rule (`LearnedSimulator.kept_out`) holds the model's rollouts, not its training, so training is
+    # what it was. Trained through, it gained nothing (quick, tuning data seed 0, training seed 0, 40 held-out
+    # ropes, the rule at rollout only -> trained through: true φ 19.14 -> 19.06 mm, mean φ 22.76 -> 22.89 mm,
+    # Spearman from 3 pushes 0.923 -> 0.909, held-out error after adaptation 18.5 -> 18.9 mm)
+    state = replace(state, contact=None)
     device = model.device
     state, futures, targets = state.to(device), futures.to(device), targets.to(device)
     scale = model.config.normalization.velocity

@@ -164,7 +164,8 @@ class Windows:
             objects, targets = rigid_walk(objects, [o.shape[1] for o in objs], walk, generator,
                                           carry=targets, carried=rigid)
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
-                      [p.material for p in pushes], torch.from_numpy(np.stack(phis)))
+                      [p.material for p in pushes], torch.from_numpy(np.stack(phis)),
+                      torch.tensor([p.steps.contact for p in pushes], dtype=torch.float64))
         return state, cat(futures), targets
 
 
@@ -226,6 +227,6 @@ def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: lis
     state = State(cat([history(p.object, t, h) for p, t in zip(pushes, starts)]),
                   cat([history(p.tool, t, h) for p, t in zip(pushes, starts)]),
                   [p.object.shape[1] for p in pushes], [p.tool.shape[1] for p in pushes], list(materials),
-                  torch.from_numpy(phi))
+                  torch.from_numpy(phi), torch.tensor([p.contact for p in pushes], dtype=torch.float64))
     end = lambda t: None if ahead is None else t + 1 + ahead  # noqa: E731
     return state, cat([p.tool[t + 1:end(t)] for p, t in zip(pushes, starts)])

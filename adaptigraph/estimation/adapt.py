@@ -30,13 +30,14 @@ class Adaptation:
     error_after: float  # ... with the estimated φ
     checked_on: str  # "held-out pushes" or "estimation pushes" (when the episode has no others)
     cost: str = "chamfer"  # the distance the costs are in: chamfer (m) or corner_mse (m²)
+    error_truth: float | None = None  # ... with the true φ, when the file has it: what a perfect estimate gains
 
     def as_dict(self) -> dict:
         e = self.estimate
         return {"phi": self.properties, "phi_normalized": e.phi.tolist(), "std": e.std.tolist(),
                 "belief_mean": e.mean.tolist(), "best_trial": None if e.best is None else e.best.tolist(),
                 "cost": e.cost, "error_before": self.error_before, "error_after": self.error_after,
-                "checked_on": self.checked_on,
+                "error_truth": self.error_truth, "checked_on": self.checked_on,
                 "outside_training_range": e.outside_training_range, "at_domain_edge": e.at_domain_edge,
                 "truth": self.truth, "seconds": e.seconds,
                 "truth_normalized": None if self.truth_normalized is None else self.truth_normalized.tolist()}
@@ -104,11 +105,13 @@ def adapt(model: LearnedSimulator, episode: Episode, material: str, pushes: int 
     estimate.trials = [(full(np.asarray(x))[0].tolist(), c) for x, c in estimate.trials]
     if estimate.grid is not None:
         estimate.grid = full(estimate.grid)
-    checker = Objective(model, check, cost, outcome="final")  # the evaluation's rollout metric
-    before, after = checker(np.array([info.mean_phi(), estimate.phi]))
     values = denormalize_phi(info.scales, estimate.phi)
     truth = ({k: episode.properties[k] for k in info.properties}
              if episode.properties and set(info.properties) <= set(episode.properties) else None)
     unit_truth = normalize_phi(info.scales, [truth[k] for k in info.properties]) if truth else None
+    checker = Objective(model, check, cost, outcome="final")  # the evaluation's rollout metric
+    before, after, *at_truth = checker(np.array([info.mean_phi(), estimate.phi]
+                                                + ([] if unit_truth is None else [unit_truth])))
     return Adaptation(episode.name, dict(zip(info.properties, map(float, values))), estimate, truth, unit_truth,
-                      float(before), float(after), "held-out pushes" if rest else "estimation pushes", cost)
+                      float(before), float(after), "held-out pushes" if rest else "estimation pushes", cost,
+                      float(at_truth[0]) if at_truth else None)

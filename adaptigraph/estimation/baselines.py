@@ -24,7 +24,7 @@ from adaptigraph.discovery.fit import simulator_parameters
 from adaptigraph.discovery.replay_errors import ReplayErrors, shape_distance
 from adaptigraph.dynamics.config import TrainConfig
 from adaptigraph.dynamics.learned import LearnedSimulator, denormalize_phi
-from adaptigraph.dynamics.steps import cut_push
+from adaptigraph.dynamics.steps import contact_radius, cut_push
 from adaptigraph.dynamics.train import train
 from adaptigraph.dynamics.windows import StepPush
 from adaptigraph.episodes import Episode, Push
@@ -82,7 +82,8 @@ def fine_tune(model: LearnedSimulator, episode: Episode, material: str, pushes: 
     model's training-mean φ, so a model that uses φ sees the value it would be used with."""
     info = model.config.material(material)
     mean = dict(zip(info.properties, map(float, denormalize_phi(info.scales, info.mean_phi()))))
-    steps = [StepPush(episode.name, k, material, cut_push(p, info.tool_travel), mean)
+    contact = contact_radius(episode.tool, episode.tool_radius)
+    steps = [StepPush(episode.name, k, material, cut_push(p, info.tool_travel, contact), mean)
              for k, p in enumerate(episode.pushes[:pushes])]
     started = time.perf_counter()
     result = train(model.config, replace(config, threads=torch.get_num_threads()), steps, [], progress=False,

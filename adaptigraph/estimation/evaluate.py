@@ -7,6 +7,7 @@ from scipy.stats import spearmanr
 
 from adaptigraph.dynamics.compare import BINS
 from adaptigraph.dynamics.learned import LearnedSimulator
+from adaptigraph.dynamics.seeds import t_interval
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.estimation.adapt import Adaptation, adapt
 from adaptigraph.estimation.search import SearchConfig
@@ -35,20 +36,28 @@ def score(adaptations: list[Adaptation]) -> dict:
     true = np.array([a.truth_normalized for a in known])
     before = np.array([a.error_before for a in known])
     after = np.array([a.error_after for a in known])
+    truth = np.array([np.nan if a.error_truth is None else a.error_truth for a in known])
     rho = [float(spearmanr(est[:, d], true[:, d]).statistic) if len(known) > 2 else float("nan")
            for d in range(est.shape[1])]
     return {"objects": len(known), "abs_error_normalized": np.abs(est - true).mean(axis=0).tolist(),
             "spearman": rho, "error_before": float(before.mean()), "error_after": float(after.mean()),
             "error_reduction": float(1.0 - after.mean() / before.mean()),
             "checked_on": sorted({a.checked_on for a in known}),
-            "bins": _bins(true[:, 0], before, after)}
+            "error_truth": float(truth.mean()), "bins": _bins(true[:, 0], before, after, truth)}
 
 
-def _bins(unit: np.ndarray, before: np.ndarray, after: np.ndarray) -> list[dict]:
-    """Errors before and after adaptation per bin of the first property's true normalized value."""
+def _bins(unit: np.ndarray, before: np.ndarray, after: np.ndarray, truth: np.ndarray) -> list[dict]:
+    """Per bin of the first property's true normalized value: the errors before and after adaptation and
+    with the true φ (what a perfect estimate would reach: near the training mean, about the error before),
+    and the paired change after − before with its 95% t-interval (NaN for fewer than 2 objects)."""
     edges = np.linspace(0.0, 1.0, BINS + 1)
     index = np.clip(np.searchsorted(edges, unit, side="right") - 1, 0, BINS - 1)  # outside [0, 1]: the end bins
-    return [{"low": float(edges[b]), "high": float(edges[b + 1]), "objects": int((index == b).sum()),
-             "error_before": float(before[index == b].mean()) if (index == b).any() else float("nan"),
-             "error_after": float(after[index == b].mean()) if (index == b).any() else float("nan")}
-            for b in range(BINS)]
+    out = []
+    for b in range(BINS):
+        mine = index == b
+        mean = (lambda x: float(x[mine].mean())) if mine.any() else (lambda x: float("nan"))  # noqa: E731
+        change = after[mine] - before[mine]
+        out.append({"low": float(edges[b]), "high": float(edges[b + 1]), "objects": int(mine.sum()),
+                    "error_before": mean(before), "error_after": mean(after), "error_truth": mean(truth),
+                    "change_interval": list(t_interval(change))})
+    return out

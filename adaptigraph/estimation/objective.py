@@ -12,7 +12,7 @@ import torch
 
 from adaptigraph.dynamics.config import ModelInputError
 from adaptigraph.dynamics.learned import LearnedSimulator, State
-from adaptigraph.dynamics.steps import PushSteps, cut_push
+from adaptigraph.dynamics.steps import PushSteps, contact_radius, cut_push
 from adaptigraph.dynamics.windows import start_state
 from adaptigraph.episodes import Episode
 from adaptigraph.metrics import chamfer, mse
@@ -37,7 +37,8 @@ def observations(model: LearnedSimulator, episode: Episode, material: str, first
         if len(push.time) < model.config.history:
             raise ModelInputError(f"episode {episode.name!r}, push {k:02d}: {len(push.time)} frames, fewer than the "
                                   f"model's history of {model.config.history}")
-    return Observations(episode.name, material, tuple(cut_push(p, info.tool_travel) for p in pushes))
+    contact = contact_radius(episode.tool, episode.tool_radius)
+    return Observations(episode.name, material, tuple(cut_push(p, info.tool_travel, contact) for p in pushes))
 
 
 OUTCOMES = ("steps", "trajectory", "final")
@@ -78,7 +79,7 @@ class Objective:
         # needs one tensor) and each push leaves the batch at its own last step
         longest = max(p.steps for p in obs.pushes)
         self.padded = [PushSteps(p.object, np.concatenate([p.tool, np.repeat(p.tool[-1:], longest - p.steps, 0)]),
-                                 p.correspondence) for p in obs.pushes]
+                                 p.correspondence, p.contact) for p in obs.pushes]
         windows = (sum(len(self._starts(p)) for p in obs.pushes) if outcome == "steps" else len(obs.pushes))
         # vertices one candidate adds to a batched rollout
         self.vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in obs.pushes) / len(obs.pushes) * windows
@@ -138,7 +139,8 @@ class Objective:
         k, nb, base = self.horizon, len(candidates), self.state
         phi = torch.from_numpy(np.stack([self.model.phi_slots(self.obs.material, c) for c in candidates]))
         state = State(base.objects.repeat(1, nb, 1), base.tools.repeat(1, nb, 1), base.object_counts * nb,
-                      base.tool_counts * nb, base.materials * nb, phi.repeat_interleave(len(self.starts), dim=0))
+                      base.tool_counts * nb, base.materials * nb, phi.repeat_interleave(len(self.starts), dim=0),
+                      None if base.contact is None else base.contact.repeat(nb))
         with torch.no_grad():
             pred = self.model.rollout(state, self.tools.repeat(1, nb, 1), self.first.tiled(nb))  # [k, nb * No, 3]
         pred = pred.reshape(k, nb, -1, 3)

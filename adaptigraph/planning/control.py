@@ -20,6 +20,7 @@ import torch
 
 from adaptigraph.discovery.fit import simulator_parameters
 from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
+from adaptigraph.dynamics.steps import contact_radius
 from adaptigraph.episodes import Episode
 from adaptigraph.estimation.adapt import adapt
 from adaptigraph.estimation.baselines import adapt_in_simulator
@@ -52,8 +53,9 @@ class PlanConfig:
 
 def learned(model: LearnedSimulator, material: Material, unit_phi: np.ndarray) -> Predict:
     """The model's prediction of candidate pushes with the normalized property vector `unit_phi`."""
+    contact = contact_radius(material.tool.kind, material.tool.radius)
     return lambda obj, actions: predict_pushes(model, material.name, obj, actions, unit_phi,
-                                               tool_radius=material.tool.radius)
+                                               tool_radius=material.tool.radius, contact=contact)
 
 
 def push_costs(predict: Predict, material: Material, task: Task, obj: np.ndarray, target: np.ndarray,

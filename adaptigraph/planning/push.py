@@ -67,7 +67,7 @@ def contact_reach(obj: np.ndarray, tool_radius: float) -> float:
 
 def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, actions: np.ndarray,
                    unit_phi: np.ndarray, shape: np.ndarray | None = None, chunk: int = 512,
-                   tool_radius: float | None = None) -> torch.Tensor:
+                   tool_radius: float | None = None, contact: float = 0.0) -> torch.Tensor:
     """[C, N, 3] float64: the object `obj` [N, 3] (m) after each of the C pushes `actions` [C, 4], as the model
     predicts it with the normalized property vector `unit_phi`.
 
@@ -75,6 +75,7 @@ def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, acti
     left (`touches`) leaves it where it is, without a rollout: the model learned from pushes that pass
     through objects and predicts motion for one that misses or grazes it (a planner exploits exactly that).
     Pushes with the same number of model steps roll out together, `chunk` at a time (one graph batch).
+    `contact` (m): the tool's contact radius (`dynamics.steps.contact_radius`; 0: none).
     """
     info = model.config.material(material)
     height = float(obj[:, 2].mean())
@@ -90,7 +91,7 @@ def predict_pushes(model: LearnedSimulator, material: str, obj: np.ndarray, acti
         for length, members in by_length.items():
             for at in range(0, len(members), chunk):
                 part = members[at:at + chunk]
-                pushes = [PushSteps(np.repeat(obj[None], length, axis=0), paths[i], True) for i in part]
+                pushes = [PushSteps(np.repeat(obj[None], length, axis=0), paths[i], True, contact) for i in part]
                 state, tools = start_state(model, pushes, [material] * len(part), [unit_phi] * len(part))
                 final = model.rollout(state, tools)[-1].reshape(len(part), len(obj), 3)
                 out[part] = final.to("cpu", torch.float64)

@@ -83,7 +83,8 @@ def test_the_steps_outcome_averages_short_rollouts_from_every_observed_step(mode
             for t in range(0, push.steps - 1, stride):
                 state = State(torch.from_numpy(history(push.object, t, h)), torch.from_numpy(history(push.tool, t, h)),
                               [push.object.shape[1]], [push.tool.shape[1]], ["rope"],
-                              torch.from_numpy(model.phi_slots("rope", unit_phi)[None]))
+                              torch.from_numpy(model.phi_slots("rope", unit_phi)[None]),
+                              torch.tensor([push.contact], dtype=torch.float64))
                 with torch.no_grad():
                     pred = model.rollout(state, torch.from_numpy(push.tool[t + 1:t + 3]))
                 per_window.append(np.mean([float(chamfer(pred[k], torch.from_numpy(push.object[t + 1 + k])))
