@@ -31,10 +31,10 @@ class CuriosityConfig:
 
 def score(model: LearnedSimulator, material: str, obj: np.ndarray, actions: np.ndarray, unit_phi: np.ndarray,
           workspace: tuple[float, float, float, float], config: CuriosityConfig,
-          shape: np.ndarray | None = None) -> np.ndarray:
-    """[C] predicted Chamfer displacement of each candidate push (of a tool of `shape`, see `planning.push.tool_path`)
-    minus the penalties."""
-    final = predict_pushes(model, material, obj, actions, unit_phi, shape)
+          shape: np.ndarray | None = None, contact: float = 0.0) -> np.ndarray:
+    """[C] predicted Chamfer displacement of each candidate push (of a tool of `shape`, see `planning.push.tool_path`,
+    and contact radius `contact`, `dynamics.steps.contact_radius`) minus the penalties."""
+    final = predict_pushes(model, material, obj, actions, unit_phi, shape, contact=contact)
     gain = chamfer(final, torch.from_numpy(obj.astype(np.float64)).expand(len(final), -1, -1)).numpy()
     return gain - PENALTY * outside(final, workspace) - PENALTY * (start_gaps(actions, obj) < config.min_distance)
 
@@ -53,14 +53,15 @@ def sample_actions(obj: np.ndarray, count: int, push_length: tuple[float, float]
 
 def choose_push(model: LearnedSimulator, material: str, obj: np.ndarray, unit_phi: np.ndarray,
                 workspace: tuple[float, float, float, float], push_length: tuple[float, float],
-                config: CuriosityConfig, rng: np.random.Generator, shape: np.ndarray | None = None) -> np.ndarray:
+                config: CuriosityConfig, rng: np.random.Generator, shape: np.ndarray | None = None,
+                contact: float = 0.0) -> np.ndarray:
     """The push [x0, y0, x1, y1] (m) of the tool's centre maximizing the penalized predicted displacement,
     by MPPI.
 
     workspace and push_length come from the material's registry entry (`interaction`); `shape` is the
-    tool's (`planning.push.tool_path`; default a stick).
+    tool's (`planning.push.tool_path`; default a stick), `contact` its contact radius (`score`).
     """
-    cost = lambda actions: -score(model, material, obj, actions, unit_phi, workspace, config, shape)  # noqa: E731
+    cost = lambda actions: -score(model, material, obj, actions, unit_phi, workspace, config, shape, contact)  # noqa: E731
     action, _ = search_push(cost, sample_actions(obj, config.samples, push_length, rng), workspace, push_length,
                             config.noise, MPPIConfig(samples=config.samples, iterations=config.iterations,
                                                      temperature=config.temperature), rng)

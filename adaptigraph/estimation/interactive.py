@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from adaptigraph.dynamics.learned import LearnedSimulator, normalize_phi
+from adaptigraph.dynamics.steps import contact_radius
 from adaptigraph.episodes import Episode
 from adaptigraph.episodes.tools import tool_shape
 from adaptigraph.estimation.adapt import adapt
@@ -56,7 +57,8 @@ def interact(model: LearnedSimulator, material: Material, seed: int, strategy: s
                 raise ValueError(f"curiosity with a tool of {material.tool.particles} particles needs one recorded "
                                  "push to read its shape: start with a random push")
             action = choose_push(model, material.name, obj, belief, material.interaction.workspace,
-                                 material.interaction.push_length, curiosity, rng, shape)
+                                 material.interaction.push_length, curiosity, rng, shape,
+                                 contact_radius(material.tool.kind, material.tool.radius))
         else:
             action = push_sampler(material.interaction.sampler)(scene.positions(), material, rng)
         pushes.append(record_push(scene, action, material, keep))

@@ -113,7 +113,8 @@ def plan_episode(model: LearnedSimulator, material: Material, task_name: str, se
     for _ in range(config.interactions):
         obj = scene.positions()[keep]
         action = choose_push(model, material.name, obj, belief, material.interaction.workspace,
-                             material.interaction.push_length, config.curiosity, rng)
+                             material.interaction.push_length, config.curiosity, rng,
+                             contact=contact_radius(material.tool.kind, material.tool.radius))
         interaction_actions.append(action)
         pushes.append(record_push(scene, action, material, keep))
     if task.cost == "mse" and not all(p.correspondence for p in pushes):
