@@ -42,6 +42,8 @@ def _log_episode(adaptation, names: list[str], parent: str, experiment: str) -> 
                             "error_after": adaptation.error_after, "seconds": e.seconds})
         if adaptation.truth:
             mlflow.log_metrics({f"true.{n}": v for n, v in adaptation.truth.items()})
+        if adaptation.error_truth is not None:
+            mlflow.log_metric("error_truth", adaptation.error_truth)
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "estimate.png")
             with figures.DRAWING:
