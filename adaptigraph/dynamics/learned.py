@@ -346,9 +346,9 @@ class LearnedSimulator(nn.Module):
             a, b = (w * w).sum(1), 2 * (rel0 * w).sum(1)
             began_inside = rel0.norm(dim=1) < r - CONTACT_SLACK
             c = ((rel0 * rel0).sum(1) - r * r).clamp_min(0) * ~began_inside - began_inside.to(dtype)  # < 0: inside
-            root = (b * b - 4 * a * c).clamp_min(1e-30).sqrt()
-            s = (-b - root) / (2 * a).clamp_min(1e-30)  # first time along the path at the circle
-            enters = mine & (c >= 0) & (a > 0) & (b * b - 4 * a * c > 0) & (s >= 0) & (s <= 1)
+            discriminant = b * b - 4 * a * c
+            s = (-b - discriminant.clamp_min(1e-30).sqrt()) / (2 * a).clamp_min(1e-30)  # first time at the circle
+            enters = mine & (c >= 0) & (a > 0) & (discriminant > 0) & (s >= 0) & (s <= 1)
             entry = rel0 + s.clamp(0, 1)[:, None] * w
             tangent = torch.stack([-entry[:, 1], entry[:, 0]], 1) / r.clamp_min(1e-30)[:, None]
             slid = entry + ((1 - s.clamp(0, 1)) * (w * tangent).sum(1))[:, None] * tangent
