@@ -13,8 +13,8 @@ from sim.dataset import simulate_episodes
 
 SPEEDS = (0.1, 0.5)  # the rope protocol's: fast pushes show the slide after the stick stops
 CONFIG = ProbeConfig(workers=2)
-CANDIDATES = ["table_tilt", "table_friction"]  # the one hidden and the one that also cleared its null on all four
-# (stick friction and damping were fitted at their defaults there): half the probe's time
+CANDIDATES = ["table_tilt"]  # the one hidden: the ranking among all four is the benchmark's (table friction also
+# cleared its null there; stick friction and damping were fitted at their defaults)
 
 
 def test_a_hidden_table_tilt_under_a_box_is_named_and_its_value_is_found(tmp_path):

@@ -11,6 +11,8 @@ estimate stiffness.
 
 import dataclasses
 
+import pytest
+
 from adaptigraph.discovery.compare import compare_episodes
 from adaptigraph.discovery.measurements import write_measurements
 from adaptigraph.discovery.probe import ProbeConfig, probe
@@ -33,6 +35,7 @@ def measurement_error(model, path, known=None) -> float:
     return comparison.summary()["rollout_chamfer"]
 
 
+@pytest.mark.slow  # three small trainings, a minute: bench/bench_discover_loop.py measures the gap at the quick profile
 def test_adding_the_true_effect_closes_at_least_half_of_the_gap_to_the_oracle(tmp_path, monkeypatch):
     rope = get_material("rope")
     small = rope.profiles["small"]

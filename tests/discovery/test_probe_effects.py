@@ -38,11 +38,7 @@ def diagnosed(null, tmp_path, effect, value, seed):
         return diagnose(two_speed_rope(), list(reader), null, CONFIG, CANDIDATES)
 
 
-def test_the_probe_keeps_each_push_speed_as_the_tool_frames_show_it(null):
-    """What tells drag from friction (the registry's separated_by_speeds) is read off the recording."""
-    assert null.speeds == pytest.approx(SPEEDS * 4, rel=0.02) and null.speed_span() == pytest.approx(5.0, rel=0.03)
-
-
+@pytest.mark.slow  # 1.5 minutes with its null; bench/bench_discovery.py measures friction at both amplitudes
 def test_a_hidden_table_friction_ranks_first_is_named_and_its_value_is_found(null, tmp_path):
     result = diagnosed(null, tmp_path, "table_friction", 1.4, seed=7)
     best = result.probe.candidates[0]
@@ -69,7 +65,7 @@ def test_a_hidden_mass_is_answered_none_with_the_stiffness_pair_reported(null, t
     assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in result.confusions)
 
 
-def test_the_searches_replay_the_fit_pushes_only_and_score_held_out_pushes_as_replaying_every_push_would():
+def test_the_searches_replay_the_fit_pushes_only_and_score_held_out_pushes_as_replaying_every_push_would_and_keep_the_speeds():
     """Held-out pushes are replayed only at the value and φ each candidate ends with, and the base's: the
     same probe as replaying every push at every trial (replays are deterministic), at fewer replays."""
     from adaptigraph.discovery.probe import _probe
@@ -101,3 +97,5 @@ def test_the_searches_replay_the_fit_pushes_only_and_score_held_out_pushes_as_re
     fields = [[(c.effect, c.value, c.gain, c.interval, c.curve) for c in r.candidates] for r in results]
     assert fields[0] == fields[1]
     assert jobs[0] < 0.6 * jobs[1], jobs  # one of the two pushes is held out
+    # what tells drag from friction (the registry's separated_by_speeds) is read off the recorded frames
+    assert fit_only.speeds == pytest.approx(SPEEDS, rel=0.02) and fit_only.speed_span() == pytest.approx(5.0, rel=0.03)
