@@ -143,15 +143,13 @@ def main() -> None:
             result = diagnose(material, episodes, against, config)
             ranked = [c.effect for c in result.probe.candidates]
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
-            spread = next((c.value_interval for c in result.probe.candidates if c.effect == truth), (np.nan, np.nan))
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
-                         "fitted": fitted, "fitted_interval": list(spread), "confusions": [(c["a"], c["b"]) for c in result.confusions],
+                         "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions],
                          "ranking": result.ranking(), "verdict": result.verdict, "unexplained": result.unexplained,
                          "reasons": result.reasons})
             best = result.probe.candidates[0]
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
-                  f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g} "
-                  f"[{spread[0]:.3g}, {spread[1]:.3g}]; best "
+                  f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "
                   f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ''} gain {best.gain:.1%}; "
                   f"base {result.unexplained['base_mm']:.2f} mm vs null {result.unexplained['null_mm']:.2f} mm "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
@@ -176,10 +174,7 @@ def main() -> None:
         top2 = np.mean([r["truth"] in r["ranked"][:2] for r in group])
         within = np.mean([abs(r["fitted"] - r["value"]) <= 0.25 * abs(r["value"]) for r in group if r["answer"] == r["truth"]]
                          or [np.nan])
-        covered = [r for r in group if np.isfinite(r["fitted"])]
-        covers = sum(r["fitted_interval"][0] <= r["value"] <= r["fitted_interval"][1] for r in covered)
-        print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}; the value's "
-              f"5-95% interval covers the truth in {covers} of {len(covered)} (named or not)")
+        print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}")
         for name in names:
             sub = [r for r in rows if r["amplitude"] == amp and r["truth"] == name]
             if not sub:
@@ -187,8 +182,7 @@ def main() -> None:
             props = set(material.properties)
             said = [r for r in sub if r["answer"] == "none" and any(name in p and set(p) & props for p in r["confusions"])]
             print(f"    {name:15s} top-1 {np.mean([r['answer'] == name for r in sub]):.0%}, named values "
-                  f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g}); "
-                  f"fitted with 5-95% intervals {[(round(r['fitted'], 3), [round(x, 3) for x in r['fitted_interval']]) for r in sub]}"
+                  f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})"
                   + (f"; answered none and reported inseparable from a property in {len(said)} of {len(sub)}" if said else ""))
     for name, prop in absorbed.items():  # the right answer: none, with the pair reported
         sub = [r for r in rows if r["truth"] == name]

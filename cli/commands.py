@@ -364,8 +364,7 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
         print(f"  {reason}", file=sys.stderr)
     for row in r["ranking"]:
         print(f"  {row['effect']:15s} score {row['score']:+.3f}  interval [{row['interval'][0]:+.3f}, "
-              f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g} [{row['value_interval'][0]:.3g}, "
-              f"{row['value_interval'][1]:.3g}]"
+              f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
               f"{'  (at the end of its range)' if row['at_range_end'] else ''}"
               f"{'  (clears the null)' if row['clears_null'] else ''}", file=sys.stderr)
     for c in r["confusions"]:

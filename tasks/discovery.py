@@ -223,8 +223,7 @@ def diagnose_measurements(material_json: str, measurements: dict, measured: dict
                           tags={"stage": "diagnose", "measurements": name, **parent}) as run:
         mlflow.log_params({"measurements": measurements["path"], "answer": result.answer, **flat("probe", probe_config)})
         for c in result.probe.candidates:
-            mlflow.log_metrics({f"score.{c.effect}": c.score, f"gain.{c.effect}": c.gain, f"value.{c.effect}": c.value,
-                                f"value_low.{c.effect}": c.value_interval[0], f"value_high.{c.effect}": c.value_interval[1]})
+            mlflow.log_metrics({f"score.{c.effect}": c.score, f"gain.{c.effect}": c.gain, f"value.{c.effect}": c.value})
         mlflow.log_metric("base_replay_error", result.probe.base_error)
         mlflow.log_metrics({f"unexplained.{k}": v for k, v in result.unexplained.items()})
         mlflow.set_tag("verdict", result.verdict)

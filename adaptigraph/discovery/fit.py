@@ -206,7 +206,7 @@ class PhysicsFit:
         trade-off: for a hidden tilt of 0.315 the base put a rope of stiffness 0.70 (normalized) at the
         grid's end, 1.2, and refits from there alone stopped at 0.93. `coarse_errors`:
         the coarse grid's [pushes] errors at `phi`, replayed already (the first bracket's starts). Returns
-        (value, [pushes] errors, {value tried: its `LocalFit`})."""
+        (value, [pushes] errors)."""
         self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
         lo, hi = self.material.effects[name].range
         # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
@@ -247,16 +247,4 @@ class PhysicsFit:
             down = not above or bool(below and tried[max(below)].cost < tried[min(above)].cost)
             fit([best + (-1.0 if down else 1.0) * spacing / 2 ** (r + 1)], tried[best].phi)  # from its φ
         best = min(tried, key=lambda v: tried[v].cost)
-        return best, self.complete(tried[best].phi, {name: best}, tried[best].errors), dict(sorted(tried.items()))
-
-
-def value_interval(values, errors, fit_mask: np.ndarray, draws: np.ndarray, level: float = 0.9) -> tuple[float, float]:
-    """The `level` interval of an effect's fitted value: the value of least mean fit cost on each bootstrap
-    resample of the fit pushes (`draws` [B, fit pushes], indices into them), from the values tried and their
-    [pushes] errors (`errors`, one row per value). Only values tried can come out, so it is as fine as the
-    search was near the best, and it is as wide as the fit pushes leave the value undetermined."""
-    values = np.asarray(values, np.float64)
-    fit_errors = np.asarray(errors, np.float64)[:, fit_mask]  # [V, fit pushes]
-    best = values[np.argmin(fit_errors[:, draws].mean(axis=2), axis=0)]  # [B]
-    tail = (1.0 - level) / 2
-    return float(np.quantile(best, tail)), float(np.quantile(best, 1.0 - tail))
+        return best, self.complete(tried[best].phi, {name: best}, tried[best].errors)

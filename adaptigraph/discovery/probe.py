@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adaptigraph.discovery.fit import PhysicsFit, value_interval
+from adaptigraph.discovery.fit import PhysicsFit
 from adaptigraph.discovery.replay_errors import ReplayErrors
 from adaptigraph.episodes import Episode
 from registry import Material
@@ -56,7 +56,6 @@ class Candidate:
     refitted: bool = False  # φ refitted along the value (the profile search): the gain is beyond what φ absorbs
     samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
     range: tuple[float, float] = (float("nan"), float("nan"))  # the declared range searched, registry units
-    value_interval: tuple[float, float] = (float("nan"), float("nan"))  # bootstrap 5-95% of `value` over fit pushes
 
     def _near(self, *points: float) -> bool:
         """The fitted value within `RANGE_END` of the declared range's width from any of `points`."""
@@ -91,8 +90,7 @@ class Candidate:
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
                 "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
-                "at_range_end": self.at_range_end, "at_default": self.at_default,
-                "value_interval": list(self.value_interval)}
+                "at_range_end": self.at_range_end, "at_default": self.at_default}
 
 
 @dataclass
@@ -187,8 +185,6 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     rng = np.random.default_rng(config.seed)
     held = np.flatnonzero(held_mask)
     draws = rng.integers(0, len(held), size=(config.bootstrap, len(held)))
-    n_fit = int(fit_mask.sum())  # the value's interval resamples the fit pushes (a stream of its own)
-    fit_draws = np.random.default_rng([config.seed, 1]).integers(0, n_fit, size=(config.bootstrap, n_fit))
     coarse = {}
     for name in names:
         effect = material.effects[name]
@@ -207,20 +203,17 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         effect = material.effects[name]
         values, finals, errors_, fit_cost = coarse[name]
         if name in profiled:
-            best, at_best, tried = fit.profile_search(name, values, fit_cost, phi, errors_)
-            spread = value_interval(list(tried), [t.errors for t in tried.values()], fit_mask, fit_draws)
+            best, at_best = fit.profile_search(name, values, fit_cost, phi, errors_)
         else:
             best = float(values[int(np.argmin(fit_cost))])
             at_best = fit.complete(phi, {name: best}, errors_[int(np.argmin(fit_cost))])
-            spread = value_interval(values, errors_, fit_mask, fit_draws)
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
-                                 refitted=name in profiled, range=tuple(map(float, effect.range)),
-                                 value_interval=spread))
+                                 refitted=name in profiled, range=tuple(map(float, effect.range))))
         # signature: change of the outcome per unit of the effect's range around its default
         i = int(np.searchsorted(values, effect.default))
         a, b = (i - 1, i) if i > 0 else (0, 1)
@@ -337,8 +330,7 @@ class Diagnosis:
         return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
                  "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
                  "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted,
-                 "range": list(c.range), "at_range_end": c.at_range_end, "at_default": c.at_default,
-                 "value_interval": list(c.value_interval)}
+                 "range": list(c.range), "at_range_end": c.at_range_end, "at_default": c.at_default}
                 for c in self.probe.candidates]
 
 
@@ -386,9 +378,7 @@ def probe_to_dict(p: Probe) -> dict:
 def probe_from_dict(d: dict) -> Probe:
     candidates = [Candidate(**{**c, "interval": tuple(c["interval"]), "curve": [tuple(x) for x in c["curve"]],
                                "samples": np.asarray(c["samples"]),
-                               "range": tuple(c.get("range", (float("nan"), float("nan")))),
-                               "value_interval": tuple(c.get("value_interval", (float("nan"), float("nan"))))})
-                  for c in d["candidates"]]
+                               "range": tuple(c.get("range", (float("nan"), float("nan"))))}) for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
                  {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"],
                  tuple(d.get("speeds", ())))

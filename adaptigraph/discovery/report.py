@@ -184,11 +184,6 @@ def _quantity(value: float, unit: str) -> str:
     return f"{value:.3g} {unit}" if unit and unit != "1" else f"{value:.3g}"
 
 
-def _span(interval) -> str:
-    low, high = interval
-    return f"{low:.3g} to {high:.3g}" if np.isfinite(low) and np.isfinite(high) else "n/a"
-
-
 def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | None, notes: list[str]) -> Path:
     """The diagnosis for a person: the verdict, what is left unexplained, the ranking, what the data cannot
     tell apart, and each object's fitted properties with their units."""
@@ -200,18 +195,17 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
                     f"(ratio {left['ratio_to_null']:.1f}).</p>")
     body.extend(f"<p class=note>{html.escape(r)}</p>" for r in diagnosis.reasons)
     body += ["<h2>Ranking (gain beyond the null)</h2>",
-             _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "fitted value",
-                     "value 5-95%", "default", "range", "clears null", "φ refitted"],
+             _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "fitted value", "default",
+                     "range", "clears null", "φ refitted"],
                     [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold,
                       _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else ""),
-                      _span(c.value_interval), c.default, f"{c.range[0]:g} to {c.range[1]:g}" + (" (fitted at its end)" if c.at_range_end else ""),
+                      c.default, f"{c.range[0]:g} to {c.range[1]:g}" + (" (fitted at its end)" if c.at_range_end else ""),
                       c.clears_null, c.refitted] for c in probe.candidates],
                     [c.effect == answer for c in probe.candidates]),
              (f"<p class=note>Gain: share of the base replay error (mean Chamfer {_mm(probe.base_error):.2f} mm on "
               f"{probe.pushes[1]} held-out pushes; {probe.pushes[0]} pushes fitted) removed by fitting the effect; "
               f"φ refitted: each object's properties refitted at every value tried (the profile search of the "
-              f"most promising candidates), else held at the base's fit. Value 5-95%: the best of the values "
-              f"tried on bootstrap resamples of the fitted pushes.</p>"),
+              f"most promising candidates), else held at the base's fit.</p>"),
              _png(diagnosis_plots(probe))]
     if diagnosis.confusions:
         body.append("<h2>What these data cannot tell apart</h2>")

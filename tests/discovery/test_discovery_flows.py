@@ -101,8 +101,6 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     assert tilted["ranking"][0]["effect"] == "table_tilt"
     # one fit push per rope: the protocol's ±25% is measured by bench/bench_discovery.py on more data
     assert 0.3 * 0.7 <= tilted["ranking"][0]["value"] <= 0.3 * 1.3
-    low, high = tilted["ranking"][0]["value_interval"]  # resamples of the fit pushes: around the fitted value
-    assert low <= tilted["ranking"][0]["value"] <= high and -0.35 <= low and high <= 0.35
     assert {r["effect"] for r in tilted["ranking"]} == {"table_friction", "mass", "damping", "table_tilt"}
     left = tilted["unexplained"]
     assert 0 < left["mm"] < left["base_mm"] and left["share"] == pytest.approx(left["mm"] / left["base_mm"])
@@ -110,7 +108,6 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in tilted["confusions"])
     html = Path(tilted["report"]).read_text()
     assert "missing effect: table_tilt" in html and "Left unexplained" in html and "N*m^2" in html
-    assert "value 5-95%" in html
     # the null from a control recording of the same rig instead of simulated objects
     code, controlled = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
                                          str(files["tilted"]), "--pushes", "1", "--trials", "4", "--workers", "2",
@@ -120,8 +117,6 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     runs = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
                               filter_string="tags.stage = 'diagnose'")
     assert {r.data.tags["verdict"] for r in runs} == {"missing effect: table_tilt"}
-    assert all(r.data.metrics["value_low.table_tilt"] <= r.data.metrics["value.table_tilt"]
-               <= r.data.metrics["value_high.table_tilt"] for r in runs)
 
 
 def test_diagnose_rejects_a_control_of_another_material_in_one_line(setup, tmp_path, capfd):

@@ -82,7 +82,7 @@ def test_the_profile_search_brackets_in_the_coarse_grids_step_when_the_default_s
     search.material, search.props, search.say = material, [], lambda _msg: None
     search.local_fits = lambda start, name, vs, known=None: [LocalFit((v - 14.2) ** 2, np.full(3, v), start) for v in vs]
     coarse = np.where(values == values[3], 0.0, 1.0)  # the coarse grid (at the base's φ) best at 6.7
-    best, errors, _ = search.profile_search("damping", values, coarse, np.zeros((2, 1)))
+    best, errors = search.profile_search("damping", values, coarse, np.zeros((2, 1)))
     assert best == pytest.approx(14.2)  # three moves of the bracket, then the parabola's vertex
     assert errors[0] == best
 
@@ -105,7 +105,7 @@ def test_the_profile_search_walks_from_the_default_to_a_large_damping_without_re
         return [LocalFit((v - 18.1) ** 2, np.full(3, v), start) for v in vs]
 
     search.local_fits = local_fits
-    best, _, _ = search.profile_search("damping", values, np.where(values == effect.default, 0.0, 1.0), np.zeros((2, 1)))
+    best, _ = search.profile_search("damping", values, np.where(values == effect.default, 0.0, 1.0), np.zeros((2, 1)))
     assert best == pytest.approx(18.1)
     assert min(np.diff(np.sort(tried))) > 1e-6
 
@@ -161,7 +161,7 @@ def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
 
     search.local_fits = local_fits
     coarse_errors = [np.full(3, 100.0 + g) for g in values]  # what the coarse grid replayed at the base's φ
-    best, _, _ = search.profile_search("table_tilt", values, np.where(values == values[4], 0.0, 1.0), np.full((2, 1), -9.0),
+    best, _ = search.profile_search("table_tilt", values, np.where(values == values[4], 0.0, 1.0), np.full((2, 1), -9.0),
                                     coarse_errors)
     assert best == pytest.approx(0.3208, abs=0.002)  # the grid's 0.35 and halvings 0.292, then 0.321
     assert starts[0][1] == -9.0  # the first bracket from the base's φ

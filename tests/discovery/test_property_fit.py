@@ -52,20 +52,3 @@ def test_a_2d_property_is_found_from_its_product_grid_where_one_axis_at_a_time_s
     joint, axes = np.abs(fitted(True) - TRUTH).max(axis=1), np.abs(fitted(False) - TRUTH).max(axis=1)
     assert (joint < 0.02).all(), joint  # the grid's step is 0.156: refined to within its eighth
     assert (axes > 0.3).all(), axes  # both objects in the other valley
-
-
-def test_a_fitted_values_interval_is_narrow_where_the_pushes_agree_and_spans_their_minima_where_they_do_not():
-    from adaptigraph.discovery.fit import value_interval
-
-    values = np.linspace(0.0, 1.0, 21)
-    fit_mask = np.array([True, True, True, True, False])  # the held-out push (nan) plays no part
-    draws = np.random.default_rng(0).integers(0, 4, size=(400, 4))
-
-    def errors(minima):  # [values, pushes]: each fit push's cost a parabola with its own minimum
-        err = np.stack([(values - m) ** 2 for m in minima], axis=1)
-        return np.concatenate([err, np.full((len(values), 1), np.nan)], axis=1)
-
-    assert value_interval(values, errors([0.3] * 4), fit_mask, draws) == (values[6], values[6])  # 0.3
-    low, high = value_interval(values, errors([0.1, 0.2, 0.6, 0.7]), fit_mask, draws)
-    assert 0.1 <= low <= 0.25 and 0.55 <= high <= 0.7  # resamples of the pushes put the best anywhere between
-    assert low < 0.4 < high  # the mean of the minima, the fit on every push, lies inside
