@@ -1,6 +1,6 @@
 """Benchmark: the discovery protocol (../shared/notes/discovery.md) on a material's declared effects.
 
-    python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20]
+    python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20 [--first-control 0]]
                                     [--episodes 2] [--pushes 4] [--tool-speed V[,V...]] [--only CASES]
                                     [--simulator NAME [--null control|simulated]]
 
@@ -86,6 +86,8 @@ def main() -> None:
                         help=f"first data seed (default {TUNING_BASE}, the tuning base: report figures from another)")
     parser.add_argument("--seeds", type=int, default=5, help="seeds per hidden-effect and unlisted case")
     parser.add_argument("--controls", type=int, default=20, help="controls, each diagnosed against its own null")
+    parser.add_argument("--first-control", type=int, default=0,
+                        help="skip the controls before this one (to go on with a stopped run: the seeds stay)")
     parser.add_argument("--episodes", type=int, default=2, help="objects per measurement file")
     parser.add_argument("--pushes", type=int, default=4)
     parser.add_argument("--null-objects", type=int, default=6)
@@ -128,6 +130,7 @@ def main() -> None:
     if args.only:
         keep = {x.strip() for x in args.only.split(",")}
         chosen = [(k, c) for k, c in chosen if c[0] in keep or c[1] in keep]
+    chosen = [(k, c) for k, c in chosen if c[1] != "control" or c[3] >= args.first_control]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n, (k, (truth, amp, value, seed)) in enumerate(chosen):
