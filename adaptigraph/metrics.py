@@ -25,6 +25,11 @@ def chamfer(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return d.min(dim=-1).values.mean(dim=-1) + d.min(dim=-2).values.mean(dim=-1)
 
 
+def shape_distance(pred, truth) -> float:
+    """Chamfer between two point sets given as arrays (m), in float64: [N, D], [M, D]."""
+    return float(chamfer(torch.from_numpy(np.asarray(pred, np.float64)), torch.from_numpy(np.asarray(truth, np.float64))))
+
+
 def mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Mean squared distance of corresponding points, m². x, y: [..., N, D] -> [...]."""
     return ((x - y) ** 2).sum(dim=-1).mean(dim=-1)

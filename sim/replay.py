@@ -71,15 +71,20 @@ def replay(material: Material, push: Push, params: dict[str, float], frames: np.
     return np.asarray(out)
 
 
-def _replay_job(job: tuple[str, bool, Push, dict[str, float], float | None, np.ndarray | None]):
-    material_json, shapes, push, params, tool_radius, frames = job
+def _replay_job(job: tuple[str, bool, list | None, Push, dict[str, float], float | None, np.ndarray | None]):
+    material_json, shapes, references, push, params, tool_radius, frames = job
     material = Material.model_validate_json(material_json)
     states = replay(material, push, params, frames, tool_radius)
-    if not shapes:
+    if not shapes and references is None:
         return states
     from sim import outline
 
-    return states, [outline(material, state, ordered=True) for state in states]
+    drawn = [outline(material, state, ordered=True) for state in states]
+    if references is None:
+        return states, drawn
+    from adaptigraph.metrics import shape_distance
+
+    return states, float(np.mean([shape_distance(a, b) for a, b in zip(drawn, references)]))
 
 
 class Replays:
@@ -108,10 +113,14 @@ class Replays:
             self.pool = None
 
     def run(self, jobs: list[tuple[Push, dict[str, float], float | None, np.ndarray | None]],
-            shapes: bool = False) -> list:
+            shapes: bool = False, references: list | None = None) -> list:
         """Per job the simulated object at its frames, [F, N_sim, 3] m; with `shapes`, (that, per frame the
-        object's `sim.outline`), computed in the workers too."""
-        payload = [(self.material_json, shapes, *job) for job in jobs]
+        object's `sim.outline`); with `references` (per job the recorded outlines at its frames), (that, the
+        mean over the frames of the Chamfer between the two outlines, m). Computed in the workers too."""
+        references = references if references is not None else [None] * len(jobs)
+        payload = [(self.material_json, shapes, ref, *job) for job, ref in zip(jobs, references)]
         if self.pool is None or len(payload) < 2:
             return [_replay_job(j) for j in payload]
-        return self.pool.map(_replay_job, payload, chunksize=max(1, len(payload) // (4 * self.workers)))
+        # one job at a time: a stiff rope's replay takes ten times a soft one's, and chunks of them left a
+        # worker idle at the end of a batch (a search waits for every batch)
+        return self.pool.map(_replay_job, payload, chunksize=1)

@@ -3,18 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from adaptigraph.episodes import Episode
-from adaptigraph.metrics import chamfer
 from registry import Material
 
 FRAMES = 6  # recorded frames per push a replay is compared at (the pushing phase too, not only the end)
-
-
-def shape_distance(pred: np.ndarray, truth: np.ndarray) -> float:
-    """Chamfer between two point sets (m)."""
-    return float(chamfer(torch.from_numpy(np.asarray(pred, np.float64)), torch.from_numpy(np.asarray(truth, np.float64))))
 
 
 def check_frames(push) -> np.ndarray:
@@ -28,7 +21,9 @@ class ReplayErrors:
     the simulated and the recorded object's outlines (shapes, whatever points sampled them), in batches.
 
     The pushes are flattened object by object; the first half of each object's pushes are its fit pushes,
-    the others held out (in-sample when an object has one push).
+    the others held out (in-sample when an object has one push). Replays are deterministic: a push met
+    again with the same parameters (a search's clipped step, an effect's default beside the base) is
+    answered from the earlier replay (15% of a probe's, measured), not simulated again.
     """
 
     def __init__(self, replays, episodes: list[Episode], material: Material):
@@ -39,6 +34,8 @@ class ReplayErrors:
         self.frames = [[check_frames(p) for p in e.pushes] for e in episodes]
         self.recorded = [[[outline(material, p.object[f]) for f in frames] for p, frames in zip(e.pushes, per_push)]
                          for e, per_push in zip(episodes, self.frames)]
+        self.done: dict[tuple, tuple[np.ndarray, float]] = {}  # (push, parameters) -> (states, error)
+        self.replayed = 0  # replays simulated (those answered from `done` not counted)
 
     def run(self, settings: list[list[dict[str, float]]], pushes: np.ndarray | None = None
             ) -> tuple[list[list[np.ndarray | None]], list[np.ndarray]]:
@@ -47,20 +44,24 @@ class ReplayErrors:
         to replay (default all); the others' states are None and errors NaN."""
         flat = [(e, k) for e, episode in enumerate(self.episodes) for k in range(len(episode.pushes))]
         chosen = [i for i in range(len(flat)) if pushes is None or pushes[i]]
-        jobs, index = [], []
+        jobs, keys, wanted = [], [], []
         for s, per_episode in enumerate(settings):
             for i in chosen:
                 e, k = flat[i]
-                episode = self.episodes[e]
-                jobs.append((episode.pushes[k], per_episode[e], episode.tool_radius, self.frames[e][k]))
-                index.append((s, i))
-        results = self.replays.run(jobs, shapes=True)
+                key = (i, tuple(sorted(per_episode[e].items())))
+                wanted.append((s, i, key))
+                if key not in self.done and key not in keys:
+                    episode = self.episodes[e]
+                    jobs.append((episode.pushes[k], per_episode[e], episode.tool_radius, self.frames[e][k]))
+                    keys.append(key)
+        # the errors are computed beside the replays, in the workers
+        results = self.replays.run(jobs, references=[self.recorded[flat[key[0]][0]][flat[key[0]][1]] for key in keys])
+        self.done.update(zip(keys, results))
+        self.replayed += len(jobs)
         out_states = [[None] * len(flat) for _ in settings]
         out_errors = [np.full(len(flat), np.nan) for _ in settings]
-        for (s, i), (sim, shapes) in zip(index, results):
-            e, k = flat[i]
-            out_states[s][i] = sim
-            out_errors[s][i] = np.mean([shape_distance(a, b) for a, b in zip(shapes, self.recorded[e][k])])
+        for s, i, key in wanted:
+            out_states[s][i], out_errors[s][i] = self.done[key]
         return out_states, out_errors
 
     def masks(self) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from adaptigraph.discovery.fit import simulator_parameters
-from adaptigraph.discovery.replay_errors import ReplayErrors, shape_distance
+from adaptigraph.discovery.replay_errors import ReplayErrors
+from adaptigraph.metrics import shape_distance
 from adaptigraph.dynamics.config import TrainConfig
 from adaptigraph.dynamics.learned import LearnedSimulator, denormalize_phi
 from adaptigraph.dynamics.steps import contact_radius, cut_push

@@ -103,3 +103,34 @@ def test_pushes_at_two_speeds_are_measured_so_and_the_null_mirrors_them(tmp_path
         err = capfd.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--tool-speed" in err[0], err
     assert not (tmp_path / "bad.h5").exists()
+
+
+def test_replay_errors_are_the_outline_chamfer_and_a_repeated_setting_is_not_simulated_again(tilted):
+    from adaptigraph.discovery.replay_errors import ReplayErrors, check_frames
+    from adaptigraph.metrics import shape_distance
+    from sim import outline
+    from sim.replay import Replays
+
+    rope = get_material("rope")
+    with EpisodeReader(tilted) as reader:
+        episodes = list(reader)
+    soft, stiff = (rope.physical_parameters({"stiffness": s}) for s in (1e-4, 1e-3))
+    runs = []
+    for workers in (1, 2):
+        with Replays(rope, workers) as replays:
+            errors = ReplayErrors(replays, episodes, rope)
+            # the same setting twice in one batch, then once more in the next
+            _, first = errors.run([[soft, soft], [stiff, stiff], [soft, soft]])
+            _, again = errors.run([[stiff, soft]])
+            runs.append((first, again, errors.replayed))
+    (first, again, replayed), other = runs
+    assert replayed == 2 * 4  # two settings x four pushes, each simulated once
+    assert np.array_equal(first[0], first[2]) and np.array_equal(again[0][:2], first[1][:2])
+    assert np.array_equal(again[0][2:], first[0][2:])
+    assert all(np.array_equal(a, b) for a, b in zip(first + again, other[0] + other[1]))  # 1 or 2 workers alike
+    push = episodes[1].pushes[0]  # flattened push 2: the second rope's first push, soft
+    frames = check_frames(push)
+    states = replay(rope, push, soft, frames, episodes[1].tool_radius)
+    direct = np.mean([shape_distance(outline(rope, s, ordered=True), outline(rope, push.object[f]))
+                      for s, f in zip(states, frames)])
+    assert first[0][2] == direct and 0 < direct < 0.05
