@@ -71,20 +71,17 @@ def replay(material: Material, push: Push, params: dict[str, float], frames: np.
     return np.asarray(out)
 
 
-def _replay_job(job: tuple[str, bool, list | None, Push, dict[str, float], float | None, np.ndarray | None]):
-    material_json, shapes, references, push, params, tool_radius, frames = job
+def _replay_job(job: tuple[str, list | None, Push, dict[str, float], float | None, np.ndarray | None]):
+    material_json, references, push, params, tool_radius, frames = job
     material = Material.model_validate_json(material_json)
     states = replay(material, push, params, frames, tool_radius)
-    if not shapes and references is None:
+    if references is None:
         return states
+    from adaptigraph.metrics import shape_distance
     from sim import outline
 
-    drawn = [outline(material, state, ordered=True) for state in states]
-    if references is None:
-        return states, drawn
-    from adaptigraph.metrics import shape_distance
-
-    return states, float(np.mean([shape_distance(a, b) for a, b in zip(drawn, references)]))
+    return states, float(np.mean([shape_distance(outline(material, state, ordered=True), ref)
+                                  for state, ref in zip(states, references)]))
 
 
 class Replays:
@@ -113,12 +110,12 @@ class Replays:
             self.pool = None
 
     def run(self, jobs: list[tuple[Push, dict[str, float], float | None, np.ndarray | None]],
-            shapes: bool = False, references: list | None = None) -> list:
-        """Per job the simulated object at its frames, [F, N_sim, 3] m; with `shapes`, (that, per frame the
-        object's `sim.outline`); with `references` (per job the recorded outlines at its frames), (that, the
-        mean over the frames of the Chamfer between the two outlines, m). Computed in the workers too."""
+            references: list | None = None) -> list:
+        """Per job the simulated object at its frames, [F, N_sim, 3] m; with `references` (per job the
+        recorded outlines at its frames), (that, the mean over the frames of the Chamfer between its
+        `sim.outline` and them, m), computed in the workers too."""
         references = references if references is not None else [None] * len(jobs)
-        payload = [(self.material_json, shapes, ref, *job) for job, ref in zip(jobs, references)]
+        payload = [(self.material_json, ref, *job) for job, ref in zip(jobs, references)]
         if self.pool is None or len(payload) < 2:
             return [_replay_job(j) for j in payload]
         # one job at a time: a stiff rope's replay takes ten times a soft one's, and chunks of them left a

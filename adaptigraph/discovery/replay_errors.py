@@ -44,7 +44,7 @@ class ReplayErrors:
         to replay (default all); the others' states are None and errors NaN."""
         flat = [(e, k) for e, episode in enumerate(self.episodes) for k in range(len(episode.pushes))]
         chosen = [i for i in range(len(flat)) if pushes is None or pushes[i]]
-        jobs, keys, wanted = [], [], []
+        jobs, references, keys, wanted = [], [], {}, []
         for s, per_episode in enumerate(settings):
             for i in chosen:
                 e, k = flat[i]
@@ -52,11 +52,11 @@ class ReplayErrors:
                 wanted.append((s, i, key))
                 if key not in self.done and key not in keys:
                     episode = self.episodes[e]
+                    keys[key] = None
                     jobs.append((episode.pushes[k], per_episode[e], episode.tool_radius, self.frames[e][k]))
-                    keys.append(key)
+                    references.append(self.recorded[e][k])
         # the errors are computed beside the replays, in the workers
-        results = self.replays.run(jobs, references=[self.recorded[flat[key[0]][0]][flat[key[0]][1]] for key in keys])
-        self.done.update(zip(keys, results))
+        self.done.update(zip(keys, self.replays.run(jobs, references=references)))
         self.replayed += len(jobs)
         out_states = [[None] * len(flat) for _ in settings]
         out_errors = [np.full(len(flat), np.nan) for _ in settings]

@@ -85,9 +85,9 @@ def test_the_searches_replay_the_fit_pushes_only_and_score_held_out_pushes_as_re
         with Replays(rope, 1) as replays:
             count, run = [0], replays.run
 
-            def counted(batch, shapes=False, references=None, run=run, count=count):
+            def counted(batch, references=None, run=run, count=count):
                 count[0] += len(batch)
-                return run(batch, shapes, references)
+                return run(batch, references)
 
             replays.run = counted
             results.append(_probe(rope, episodes, config, ["damping"], kind(replays, episodes, rope), None))
