@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptigraph.discovery.measurements import write_measurements
-from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe
+from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe, probe_to_dict
 from adaptigraph.discovery.sensors import resampled_along, with_noise, with_offset, with_scale
 from adaptigraph.episodes import EpisodeReader
 from adaptigraph.metrics import rate_upper_bound
@@ -114,7 +114,7 @@ def main() -> None:
         recorder = source if null_kind == "control" else material
         episodes = simulate_episodes(recorder, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
                                      args.workers)
-        return probe(material, list(episodes), config)
+        return probe(material, list(episodes), config, reference=True)
 
     null = simulated_null(args.seed_base + NULL_OFFSET)
     print(f"measurements recorded by {source.simulator}; nulls: {null_kind} ({args.null_objects} objects x "
@@ -149,7 +149,9 @@ def main() -> None:
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
                          "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions],
                          "ranking": result.ranking(), "verdict": result.verdict, "unexplained": result.unexplained,
-                         "reasons": result.reasons})
+                         "reasons": result.reasons,
+                         "probes": {"measured": probe_to_dict(result.probe), "null": probe_to_dict(against)}
+                         if args.out else None})
             best = result.probe.candidates[0]
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
                   f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "

@@ -156,7 +156,7 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
     material = Material.model_validate_json(material_json)
     profile = Profile(description="null", episodes=objects, pushes=pushes)
     episodes = list(simulate_episodes(material, profile, seed, workers))
-    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
+    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers), reference=True)
     key = value_sha256([material_json, objects, pushes, seed, probe_config, code_digest(*PROBE_CODE),
                       simulation_digest(material_json, PROBE_SIM)])[:16]
     path = write_json(probe_to_dict(result), results_file(f"null-probe-{key}.json"))
@@ -164,8 +164,10 @@ def null_probe(material_json: str, objects: int, pushes: int, seed: int, probe_c
             "kind": f"{objects} objects simulated without a hidden effect, pushed as the measurements were"}
 
 
-def _probe_file(material_json: str, ref: dict, probe_config: dict, workers: int, what: str, prefix: str):
-    """The physics probe of one episode file (checked against the material and its tool) -> (ref, objects)."""
+def _probe_file(material_json: str, ref: dict, probe_config: dict, workers: int, what: str, prefix: str,
+                reference: bool = False):
+    """The physics probe of one episode file (checked against the material and its tool) -> (ref, objects);
+    `reference`: a null's probe (`probe(..., reference=True)`)."""
     from adaptigraph.discovery.probe import ProbeConfig, probe, probe_to_dict
     from registry import Material, RegistryError
 
@@ -174,8 +176,8 @@ def _probe_file(material_json: str, ref: dict, probe_config: dict, workers: int,
     if file_material != material.name:
         raise RegistryError(f"{ref['path']}: {what} of {file_material!r}, not {material.name!r}")
     _check_tool(material, episodes, ref["path"])
-    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers))
-    key = value_sha256([material_json, ref["sha256"], probe_config, code_digest(*PROBE_CODE),
+    result = probe(material, episodes, ProbeConfig(**probe_config, workers=workers), reference=reference)
+    key = value_sha256([material_json, ref["sha256"], reference, probe_config, code_digest(*PROBE_CODE),
                       simulation_digest(material_json, PROBE_SIM)])[:16]
     path = write_json(probe_to_dict(result), results_file(f"{prefix}-{key}.json"))
     return {"path": str(path), "sha256": file_sha256(path)}, len(episodes)
@@ -186,7 +188,7 @@ def _probe_file(material_json: str, ref: dict, probe_config: dict, workers: int,
 def control_probe(material_json: str, control: dict, probe_config: dict, workers: int = 1) -> dict:
     """The physics probe on a control recording the user supplies (objects on the same rig, nothing
     changed): what fitting freedom buys on data that carry the rig's mismatch but no missing effect."""
-    ref, objects = _probe_file(material_json, control, probe_config, workers, "a control", "control-probe")
+    ref, objects = _probe_file(material_json, control, probe_config, workers, "a control", "control-probe", True)
     return {**ref, "kind": f"the control recording {Path(control['path']).name} ({objects} objects)"}
 
 

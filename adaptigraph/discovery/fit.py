@@ -197,7 +197,7 @@ class PhysicsFit:
         return [LocalFit(float(err[self.fit_mask].mean()), err, phi_v) for err, phi_v in zip(errs, phis)]
 
     def profile_search(self, name: str, values: np.ndarray, coarse: np.ndarray, phi: np.ndarray,
-                       coarse_errors: list[np.ndarray] | None = None):
+                       coarse_errors: list[np.ndarray] | None = None, trials: dict | None = None):
         """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
         (properties and effects trade off: a hidden tilt is partly fitted as stiffness by the base).
         Starts from the best three of the coarse grid (at the base's φ), moves the bracket while its end
@@ -205,14 +205,14 @@ class PhysicsFit:
         towards its better neighbour. Each refit starts from the φ of the best value tried near it, so that φ follows the
         trade-off: for a hidden tilt of 0.315 the base put a rope of stiffness 0.70 (normalized) at the
         grid's end, 1.2, and refits from there alone stopped at 0.93. `coarse_errors`:
-        the coarse grid's [pushes] errors at `phi`, replayed already (the first bracket's starts). Returns
-        (value, [pushes] errors)."""
+        the coarse grid's [pushes] errors at `phi`, replayed already (the first bracket's starts); `trials`:
+        a dict filled with every value tried -> its `LocalFit`. Returns (value, [pushes] errors)."""
         self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
         lo, hi = self.material.effects[name].range
         # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
         # steps of 3.3 made the step 1, and a bracket moving 2 steps stopped short of a large damping)
         spacing = float(np.diff(values).max())
-        tried: dict[float, LocalFit] = {}
+        tried: dict[float, LocalFit] = {} if trials is None else trials
 
         def same(a: float, b: float) -> bool:  # (17.7 - 3.3 is not 14.3 in floats)
             return abs(a - b) <= 1e-9 * spacing

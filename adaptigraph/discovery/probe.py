@@ -7,7 +7,8 @@ candidate effect, one at a time, is fitted as one value shared by all objects, w
 object at every value tried (effects and properties trade off), on the first pushes of each object,
 and scored by the share of the base's error it removes on the other pushes (held out). The same procedure on data with no hidden effect (the null)
 gives the gain that fitting freedom alone buys; a candidate counts only when its gain clears the
-null's 99th percentile. Signatures (how the outcome moves when a knob moves) tell which candidates,
+null's 99th percentile, and only at a value the null's own data reject (a null recorded on the same rig,
+a control, shares the rig's mismatch: a value that fits it too is the rig's, not a change). Signatures (how the outcome moves when a knob moves) tell which candidates,
 or which candidate and property, the data cannot tell apart.
 """
 
@@ -27,6 +28,8 @@ RANGE_END = 0.02  # of its declared range: a value fitted this close to an end i
 # range (a knob soaking up mismatch), never a confident answer (bench/bench_discovery.py, unlisted mismatch);
 # one this close to its default changes nothing the simulator does, so its gain is the properties' refit
 MISMATCH = 2.0  # base replay error above this multiple of the null's: the simulator cannot reproduce the data
+SHARED_LEVEL = 0.95  # a candidate's value is a change from the null only where the null's held-out gain
+# there is below 0 in this share of the bootstrap resamples (the upper end of its 5-95% interval)
 PROFILED = 3  # candidates given the profile search (those whose coarse grid lowers the fit cost most): a small
 # effect may lower no coarse cost at the base's φ, so the best one alone is not enough (bench_discovery.py)
 
@@ -56,6 +59,10 @@ class Candidate:
     refitted: bool = False  # φ refitted along the value (the profile search): the gain is beyond what φ absorbs
     samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
     range: tuple[float, float] = (float("nan"), float("nan"))  # the declared range searched, registry units
+    reference: list = field(default_factory=list)  # a null's: [(value, [held-out pushes] errors, m)] at every
+    # value it tried (φ refitted where the profile search tried it), for `null_gain_at`
+    null_at_value: float = float("nan")  # the null's held-out gain at this candidate's value
+    null_at_value_interval: tuple[float, float] = (float("nan"), float("nan"))  # its bootstrap 5-95%
 
     def _near(self, *points: float) -> bool:
         """The fitted value within `RANGE_END` of the declared range's width from any of `points`."""
@@ -75,6 +82,12 @@ class Candidate:
         return self._near(self.default)
 
     @property
+    def shared(self) -> bool:
+        """The null's own data do not reject this value (their held-out gain there is not below 0 in
+        `SHARED_LEVEL` of the resamples): a setting the null shares, not a change from it."""
+        return bool(np.isfinite(self.null_at_value_interval[1]) and self.null_at_value_interval[1] >= 0)
+
+    @property
     def score(self) -> float:
         """Gain beyond the null."""
         return self.gain - (self.null_gain if np.isfinite(self.null_gain) else 0.0)
@@ -90,7 +103,9 @@ class Candidate:
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
                 "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
-                "at_range_end": self.at_range_end, "at_default": self.at_default}
+                "at_range_end": self.at_range_end, "at_default": self.at_default,
+                "null_at_value": self.null_at_value, "null_at_value_interval": list(self.null_at_value_interval),
+                "shared": self.shared}
 
 
 @dataclass
@@ -105,6 +120,7 @@ class Probe:
     pushes: tuple[int, int]  # (fit, held-out) pushes
     confusable: float = 0.9
     speeds: tuple[float, ...] = ()  # m/s of every recorded push, from the tool's frames; () when not known
+    held_base: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [held-out pushes] the base's errors, m
 
     def speed_span(self) -> float:
         """Fastest over slowest recorded push speed (1 for one speed; nan when not known)."""
@@ -133,13 +149,16 @@ def candidate_effects(material: Material) -> list[str]:
 
 
 def probe(material: Material, episodes: list[Episode], config: ProbeConfig = ProbeConfig(),
-          candidates: list[str] | None = None, progress=None) -> Probe:
+          candidates: list[str] | None = None, progress=None, reference: bool = False) -> Probe:
     """Fit the base and every candidate effect on `episodes`; rank candidates by held-out gain (no null yet).
 
     Args:
         candidates: effect names to try (default: every effect the material declares, but those it
             declares invisible: no interaction brings them out).
         progress: optional callable(str) told what is being simulated.
+        reference: a probe meant as a null: each candidate that can be the answer also keeps its held-out
+            errors at every value tried (`Candidate.reference`; ~20% more replays), so that a diagnosis can
+            ask whether the null's data accept a measured value (`Candidate.shared`).
     """
     names = candidate_effects(material) if candidates is None else candidates
     for n in names:
@@ -154,11 +173,12 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
 
     # one BLAS thread: the outlines' small eigenproblems ran 6x slower with threads spinning beside the replays
     with threadpool_limits(limits=1, user_api="blas"), Replays(material, config.workers) as replays:
-        return _probe(material, episodes, config, names, ReplayErrors(replays, episodes, material), progress)
+        return _probe(material, episodes, config, names, ReplayErrors(replays, episodes, material), progress,
+                      reference)
 
 
 def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, names: list[str],
-           errors: ReplayErrors, progress) -> Probe:
+           errors: ReplayErrors, progress, reference: bool = False) -> Probe:
     fit = PhysicsFit(material, errors, np.linspace(-config.extension, 1 + config.extension, config.property_grid),
                      progress)
     props, grid, step, fit_mask, held_mask = fit.props, fit.grid, fit.step, fit.fit_mask, fit.held_mask
@@ -202,8 +222,9 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     for name in names:
         effect = material.effects[name]
         values, finals, errors_, fit_cost = coarse[name]
+        trials = {}
         if name in profiled:
-            best, at_best = fit.profile_search(name, values, fit_cost, phi, errors_)
+            best, at_best = fit.profile_search(name, values, fit_cost, phi, errors_, trials)
         else:
             best = float(values[int(np.argmin(fit_cost))])
             at_best = fit.complete(phi, {name: best}, errors_[int(np.argmin(fit_cost))])
@@ -213,7 +234,9 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
-                                 refitted=name in profiled, range=tuple(map(float, effect.range))))
+                                 refitted=name in profiled, range=tuple(map(float, effect.range)),
+                                 reference=_reference(fit, name, values, phi, errors_, trials)
+                                 if reference and name in answerable else []))
         # signature: change of the outcome per unit of the effect's range around its default
         i = int(np.searchsorted(values, effect.default))
         a, b = (i - 1, i) if i > 0 else (0, 1)
@@ -226,18 +249,53 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
 
     speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
-                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds)
+                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds, base[held])
 
 
-def calibrate(result: Probe, null: Probe, quantile: float = 0.99) -> Probe:
+def _reference(fit: PhysicsFit, name: str, values: np.ndarray, phi: np.ndarray, coarse_errors: list[np.ndarray],
+               trials: dict) -> list:
+    """[(value, [held-out pushes] errors)] of effect `name` at every value tried: the profile search's
+    (φ refitted) over the span it searched, the coarse grid's (the base's φ) beyond it: a coarse value
+    between refitted ones, at the base's φ, would put a spike into the curve."""
+    spacing = float(np.diff(values).max())
+    lo, hi = (min(trials) - 1e-9 * spacing, max(trials) + 1e-9 * spacing) if trials else (np.inf, -np.inf)
+    points = {float(v): (phi, err) for v, err in zip(values, coarse_errors) if not lo <= v <= hi}
+    points.update({float(v): (f.phi, f.errors) for v, f in trials.items()})
+    order = sorted(points)
+    _, held = fit.errors.run([[fit.params(row, {name: v}) for row in points[v][0]] for v in order], fit.held_mask)
+    return [(v, err[fit.held_mask].tolist()) for v, err in zip(order, held)]
+
+
+def null_gain_at(null: Probe, reference: list, value: float, draws: np.ndarray) -> tuple[float, np.ndarray]:
+    """The null's held-out gain (share of its base error removed) at `value` of an effect, its errors
+    interpolated per push between the values it tried (`reference`), and the same on each resample of its
+    held-out pushes (`draws`: [resamples, held-out pushes] indices)."""
+    tried = np.array([v for v, _ in reference])
+    errors = np.array([e for _, e in reference])  # [values, held-out pushes]
+    at = np.array([np.interp(value, tried, errors[:, h]) for h in range(errors.shape[1])])
+    base = np.asarray(null.held_base)
+    gains = base - at
+    return float(gains.sum() / base.sum()), gains[draws].sum(axis=1) / base[draws].sum(axis=1)
+
+
+def calibrate(result: Probe, null: Probe, quantile: float = 0.99, bootstrap: int = ProbeConfig.bootstrap,
+              seed: int = 0) -> Probe:
     """Attach each candidate's null gain and threshold (the `quantile` of its bootstrap distribution on
-    `null`, a probe of data without a hidden effect), then rank by gain beyond the null."""
+    `null`, a probe of data without a hidden effect) and, where the null kept its held-out errors along the
+    effect's values (`probe(..., reference=True)`), the null's gain at the candidate's value with its
+    bootstrap interval; then rank by gain beyond the null."""
     by_name = {c.effect: c for c in null.candidates}
+    held = len(null.held_base)
+    draws = np.random.default_rng(seed).integers(0, held, size=(bootstrap, held)) if held else None
     for c in result.candidates:
         n = by_name.get(c.effect)
         if n is not None:
             c.null_gain = n.gain
             c.null_threshold = float(np.quantile(n.samples, quantile)) if len(n.samples) else n.gain
+            if n.reference and draws is not None:
+                c.null_at_value, samples = null_gain_at(null, n.reference, c.value, draws)
+                c.null_at_value_interval = (float(np.quantile(samples, 1 - SHARED_LEVEL)),
+                                            float(np.quantile(samples, SHARED_LEVEL)))
     result.candidates.sort(key=lambda c: -c.score)
     return result
 
@@ -269,7 +327,11 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
                f"search ran out of range, as a knob soaking up mismatch does" for c in clearing if c.at_range_end]
     reasons += [f"{c.effect} fitted at {c.value:.3g}, at its default {c.default:g}: it changes nothing, so its gain "
                 f"is the refit of the properties" for c in clearing if c.at_default and not c.at_range_end]
-    clearing = [c for c in clearing if not (c.at_range_end or c.at_default)]
+    reasons += [f"{c.effect} fitted at {c.value:.3g}, a value the null's data accept too (their held-out gain there "
+                f"{c.null_at_value:+.1%}, 5-95% [{c.null_at_value_interval[0]:+.1%}, {c.null_at_value_interval[1]:+.1%}]): "
+                f"shared with the null (a control on the same rig: the rig's), not a change from it"
+                for c in clearing if c.shared and not (c.at_range_end or c.at_default)]
+    clearing = [c for c in clearing if not (c.at_range_end or c.at_default or c.shared)]
     if clearing:
         best = clearing[0]
         confused = {b if a == best.effect else a for a, b, _ in result.confused_pairs() if best.effect in (a, b)}
@@ -330,7 +392,9 @@ class Diagnosis:
         return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
                  "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
                  "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted,
-                 "range": list(c.range), "at_range_end": c.at_range_end, "at_default": c.at_default}
+                 "range": list(c.range), "at_range_end": c.at_range_end, "at_default": c.at_default,
+                 "null_at_value": c.null_at_value, "null_at_value_interval": list(c.null_at_value_interval),
+                 "shared": c.shared}
                 for c in self.probe.candidates]
 
 
@@ -370,7 +434,7 @@ def judge(material: Material, measured: Probe, null: Probe, quantile: float = Pr
 
 def probe_to_dict(p: Probe) -> dict:
     return {"material": p.material, "properties": p.properties, "base_error": p.base_error, "pushes": list(p.pushes),
-            "confusable": p.confusable, "speeds": list(p.speeds), "signatures": {k: v.tolist() for k, v in p.signatures.items()},
+            "confusable": p.confusable, "speeds": list(p.speeds), "held_base": np.asarray(p.held_base).tolist(), "signatures": {k: v.tolist() for k, v in p.signatures.items()},
             "candidates": [{**{k: v for k, v in c.__dict__.items() if k != "samples"}, "samples": c.samples.tolist()}
                            for c in p.candidates]}
 
@@ -378,7 +442,10 @@ def probe_to_dict(p: Probe) -> dict:
 def probe_from_dict(d: dict) -> Probe:
     candidates = [Candidate(**{**c, "interval": tuple(c["interval"]), "curve": [tuple(x) for x in c["curve"]],
                                "samples": np.asarray(c["samples"]),
-                               "range": tuple(c.get("range", (float("nan"), float("nan"))))}) for c in d["candidates"]]
+                               "range": tuple(c.get("range", (float("nan"), float("nan")))),
+                               "reference": [(v, list(e)) for v, e in c.get("reference", [])],
+                               "null_at_value_interval": tuple(c.get("null_at_value_interval", (float("nan"),) * 2))})
+                  for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
                  {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"],
-                 tuple(d.get("speeds", ())))
+                 tuple(d.get("speeds", ())), np.asarray(d.get("held_base", []), dtype=float))

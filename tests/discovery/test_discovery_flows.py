@@ -114,6 +114,9 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
                                          "--control", str(files["control"])])
     assert code == 0 and controlled["answer"] == "table_tilt", controlled["ranking"]
     assert "control.h5" in controlled["null"] and controlled["unexplained"]["null_mm"] > 0
+    for result in (tilted, controlled):  # the null's own pushes, replayed tilted as much, do clearly worse
+        top = result["ranking"][0]
+        assert not top["shared"] and top["null_at_value"] <= top["null_at_value_interval"][1] < 0, top
     runs = mlflow.search_runs(experiment_ids=[experiment_id()], output_format="list",
                               filter_string="tags.stage = 'diagnose'")
     assert {r.data.tags["verdict"] for r in runs} == {"missing effect: table_tilt"}

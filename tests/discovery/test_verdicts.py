@@ -144,3 +144,48 @@ def test_an_effect_the_registry_declares_absorbed_is_never_named_and_the_pair_is
     result = judge(rope, measured, probe([], {}, base=0.005))
     assert result.answer == "none" and result.probe.candidates[0].effect == "mass"
     assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in result.confusions)
+
+
+def test_a_value_the_nulls_own_data_accept_is_shared_with_it_and_not_named():
+    """A control recorded on the same rig carries the rig's mismatch (pymunk ropes slide as the simulator's
+    do at a table friction of ~0.55): measurements that fit friction there, against a null whose own search
+    stopped at the default (a zero-width threshold), are answered "none" with the reason, because the
+    null's held-out pushes do as well at that value; a value the null's pushes reject is named."""
+    import json
+
+    from adaptigraph.discovery.probe import judge, null_gain_at
+    from registry import get_material
+
+    rope = get_material("rope")
+    span = rope.effects["table_friction"].range
+    held = np.array([4e-3, 5e-3, 3e-3, 6e-3])  # the null's base errors on its 4 held-out pushes
+    along = {0.05: 3.0 * held, 0.5: held, 0.6: held * [0.97, 1.04, 0.98, 1.02], 0.9: 1.5 * held, 1.5: 3.0 * held}
+    stopped = Candidate("table_friction", 0.5, 0.5, 0.0, (0.0, 0.0), samples=np.zeros(400), range=span,
+                        reference=[(v, e.tolist()) for v, e in along.items()])
+    null = Probe("rope", {}, float(held.mean()), [stopped], {"stiffness": Z, "table_friction": Y}, (4, 4),
+                 held_base=held)
+    null = probe_from_dict(json.loads(json.dumps(probe_to_dict(null))))  # the reference survives the null's file
+
+    draws = np.random.default_rng(0).integers(0, 4, size=(400, 4))
+    gain, samples = null_gain_at(null, null.candidates[0].reference, 0.58, draws)
+    at = 0.2 * held + 0.8 * held * np.array([0.97, 1.04, 0.98, 1.02])  # linear between 0.5 and 0.6
+    assert gain == pytest.approx((held - at).sum() / held.sum()) and samples.shape == (400,)
+    assert null_gain_at(null, null.candidates[0].reference, 0.9, draws)[0] == pytest.approx(-0.5)
+
+    def judged(value):
+        found = Candidate("table_friction", value, 0.5, 0.3, (0.2, 0.4), range=span)
+        return judge(rope, probe([found], {"table_friction": Y}), null)
+
+    shared = judged(0.58)
+    c = shared.probe.candidates[0]
+    assert c.clears_null and c.shared and c.null_at_value_interval[0] < 0 <= c.null_at_value_interval[1]
+    assert shared.answer == "none" and shared.verdict == "model mismatch that no declared effect explains"
+    assert "accept" in shared.reasons[0] and "0.58" in shared.reasons[0]
+    changed = judged(0.9)
+    assert changed.answer == "table_friction" and not changed.probe.candidates[0].shared
+    assert changed.probe.candidates[0].null_at_value_interval[1] == pytest.approx(-0.5)
+    assert changed.ranking()[0]["null_at_value"] == pytest.approx(-0.5)
+    # a null without the reference (simulated before it was kept, or not a null's probe): no such test
+    plain = probe_from_dict({**probe_to_dict(null), "held_base": []})
+    assert judge(rope, probe([Candidate("table_friction", 0.58, 0.5, 0.3, (0.2, 0.4), range=span)],
+                             {"table_friction": Y}), plain).answer == "table_friction"
