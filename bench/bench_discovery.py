@@ -46,6 +46,7 @@ from adaptigraph.discovery.measurements import write_measurements
 from adaptigraph.discovery.probe import ProbeConfig, diagnose, probe, probe_to_dict
 from adaptigraph.discovery.sensors import resampled_along, with_noise, with_offset, with_scale
 from adaptigraph.episodes import EpisodeReader
+from adaptigraph.files import atomic_path
 from adaptigraph.metrics import rate_upper_bound
 from registry import Profile, get_material
 from sim.dataset import simulate_episodes
@@ -100,7 +101,8 @@ def main() -> None:
     parser.add_argument("--null", choices=["control", "simulated"],
                         help="nulls from control recordings of the measurements' source, or simulated objects "
                              "(default: control with --simulator, else simulated, the same thing)")
-    parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs) as JSON here")
+    parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs, both "
+                                          "probes) as JSON here, rewritten after every case")
     args = parser.parse_args()
     material = get_material(args.material)
     speeds = [float(v) for v in args.tool_speed.split(",")] if args.tool_speed else None
@@ -152,10 +154,17 @@ def main() -> None:
                          "reasons": result.reasons,
                          "probes": {"measured": probe_to_dict(result.probe), "null": probe_to_dict(against)}
                          if args.out else None})
+            if args.out:  # after every case: a stopped run keeps what it measured
+                with atomic_path(Path(args.out)) as tmp_out:
+                    tmp_out.write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1, default=float))
+            for reason in result.reasons:
+                print(f"    {reason}", file=sys.stderr)
             best = result.probe.candidates[0]
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
                   f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "
-                  f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ''} gain {best.gain:.1%}; "
+                  f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ''} gain {best.gain:.1%}"
+                  f"{' (clears its null)' if best.clears_null else ''}, the null's gain there {best.null_at_value:+.1%} "
+                  f"[{best.null_at_value_interval[0]:+.1%}, {best.null_at_value_interval[1]:+.1%}]; "
                   f"base {result.unexplained['base_mm']:.2f} mm vs null {result.unexplained['null_mm']:.2f} mm "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     names = list(material.effects)
@@ -211,8 +220,6 @@ def main() -> None:
     verdicts = Counter(r["verdict"] for r in rows if r["answer"] == "none")
     if verdicts:
         print("verdicts when the answer was none: " + ", ".join(f"{v} ({n})" for v, n in verdicts.most_common()))
-    if args.out:
-        Path(args.out).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1, default=float))
     pairs = Counter(p for r in rows for p in r["confusions"])
     print("pairs these data cannot tell apart (|cos| > 0.9, cases): "
           + ", ".join(f"{a}~{b} ({n})" for (a, b), n in pairs.most_common()))

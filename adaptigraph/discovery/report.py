@@ -184,6 +184,14 @@ def _quantity(value: float, unit: str) -> str:
     return f"{value:.3g} {unit}" if unit and unit != "1" else f"{value:.3g}"
 
 
+def _at_value(c) -> str:
+    """The null's held-out gain at a candidate's value with its interval, for a person ('' when unknown)."""
+    if not np.isfinite(c.null_at_value):
+        return ""
+    low, high = c.null_at_value_interval
+    return f"{c.null_at_value:+.1%} [{low:+.1%}, {high:+.1%}]" + (" (shared)" if c.shared else "")
+
+
 def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | None, notes: list[str]) -> Path:
     """The diagnosis for a person: the verdict, what is left unexplained, the ranking, what the data cannot
     tell apart, and each object's fitted properties with their units."""
@@ -195,9 +203,10 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
                     f"(ratio {left['ratio_to_null']:.1f}).</p>")
     body.extend(f"<p class=note>{html.escape(r)}</p>" for r in diagnosis.reasons)
     body += ["<h2>Ranking (gain beyond the null)</h2>",
-             _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "fitted value", "default",
-                     "range", "clears null", "φ refitted"],
+             _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "null's gain at the value",
+                     "fitted value", "default", "range", "clears null", "φ refitted"],
                     [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold,
+                      _at_value(c),
                       _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else ""),
                       c.default, f"{c.range[0]:g} to {c.range[1]:g}" + (" (fitted at its end)" if c.at_range_end else ""),
                       c.clears_null, c.refitted] for c in probe.candidates],
@@ -205,7 +214,9 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
              (f"<p class=note>Gain: share of the base replay error (mean Chamfer {_mm(probe.base_error):.2f} mm on "
               f"{probe.pushes[1]} held-out pushes; {probe.pushes[0]} pushes fitted) removed by fitting the effect; "
               f"φ refitted: each object's properties refitted at every value tried (the profile search of the "
-              f"most promising candidates), else held at the base's fit.</p>"),
+              f"most promising candidates), else held at the base's fit. The null's gain at the value: its own "
+              f"held-out pushes replayed at the fitted value, with the 5-95% interval; a value they do not "
+              f"reject is shared with the null (a control's rig), not a change from it.</p>"),
              _png(diagnosis_plots(probe))]
     if diagnosis.confusions:
         body.append("<h2>What these data cannot tell apart</h2>")
