@@ -189,3 +189,21 @@ def test_a_value_the_nulls_own_data_accept_is_shared_with_it_and_not_named():
     plain = probe_from_dict({**probe_to_dict(null), "held_base": []})
     assert judge(rope, probe([Candidate("table_friction", 0.58, 0.5, 0.3, (0.2, 0.4), range=span)],
                              {"table_friction": Y}), plain).answer == "table_friction"
+
+
+def test_an_effect_standing_in_for_one_that_moves_the_data_alike_and_explains_clearly_more_is_not_named():
+    """A table friction of 1.4 recorded by another engine was fitted at the end of its range (never an
+    answer) with 87% of the error explained; damping, which moves the recordings alike, cleared its null
+    with 36% and was named: a confident wrong name. The better-explaining look-alike blocks it."""
+    rng = np.random.default_rng(0)
+    friction = candidate("table_friction", 1.5, 0.87, 0.05, 1.5)  # at its range end
+    damping = candidate("damping", 10.0, 0.36)
+    friction.samples, damping.samples = 0.87 + 0.02 * rng.standard_normal(400), 0.36 + 0.02 * rng.standard_normal(400)
+    found, verdict, reasons = _verdict(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"])
+    assert found == "none" and verdict == "inseparable: damping or table_friction"
+    assert "explains clearly more" in reasons[-1] and "87%" in reasons[-1]
+    # told apart by these data (orthogonal signatures): damping is named
+    assert answer(probe([friction, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "damping"
+    # alike, but the look-alike explains less: named
+    friction.gain, friction.samples = 0.2, 0.2 + 0.02 * rng.standard_normal(400)
+    assert answer(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"]) == "damping"
