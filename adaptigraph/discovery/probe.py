@@ -222,14 +222,13 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     for name in names:
         effect = material.effects[name]
         values, finals, errors_, fit_cost = coarse[name]
-        trials, against = {}, base
+        trials = {}
         if name in profiled:
             best, at_best = fit.profile_search(name, values, fit_cost, phi, errors_, trials)
-            against = _base_along(fit, name, effect.default, base, trials, best)
         else:
             best = float(values[int(np.argmin(fit_cost))])
             at_best = fit.complete(phi, {name: best}, errors_[int(np.argmin(fit_cost))])
-        gains = against[held] - at_best[held]
+        gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
@@ -251,20 +250,6 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
                  (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds, base[held])
-
-
-def _base_along(fit: PhysicsFit, name: str, default: float, base: np.ndarray, trials: dict, best: float) -> np.ndarray:
-    """[pushes] the base's errors as good as the profile search's φ refits make it: per object the best (on
-    its fit pushes) of the base's φ, the search's refit at the effect's default where it tried that, and φ
-    refitted at the default from the best value's φ. The search chains refits, each from the φ of a value
-    tried near it, so its φ can beat the base's at any value; a gain against the base alone was that (a
-    control's damping fitted at 1.17 /s, default 1, gained 37%; bench_discovery.py, tuning base)."""
-    (local,) = fit.local_fits(trials[best].phi, name, [default])
-    options = [base, fit.complete(local.phi, {name: default}, local.errors)]
-    options += [fit.complete(f.phi, {name: v}, f.errors) for v, f in trials.items() if v == default]
-    costs = np.array([fit.per_object(err) for err in options])  # [options, objects]
-    pick = np.argmin(costs, axis=0)[fit.owner]  # the base first: kept on a tie
-    return np.array(options)[pick, np.arange(len(base))]
 
 
 def _reference(fit: PhysicsFit, name: str, values: np.ndarray, phi: np.ndarray, coarse_errors: list[np.ndarray],
@@ -356,14 +341,13 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
                 f"{best.effect} and {', '.join(rivals)} both clear their nulls, move these recordings alike "
                 f"(|cos| of signatures > {result.confusable:g}) and neither explains clearly more: an interaction "
                 f"these data lack would separate them"]
-        over = [c for c in result.candidates if c.effect in confused and c.effect not in skip and c is not best
-                and all(c is not x for x in clearing) and _clearly_better(c, best)]
-        if over:
-            names = ", ".join(c.effect for c in over)
-            return "none", f"inseparable: {' or '.join([best.effect, *(c.effect for c in over)])}", reasons + [
-                f"{names} moves these recordings as {best.effect} does (|cos| of signatures > {result.confusable:g}) and "
-                f"explains clearly more ({', '.join(f'{c.gain:.0%}' for c in over)} against {best.gain:.0%}) without "
-                f"being a confident answer itself: {best.effect} may be standing in for it"]
+        above = [c for c in result.candidates if c.gain > best.gain and c.effect not in skip
+                 and all(c is not x for x in clearing)]
+        if above:
+            return "none", "", reasons + [
+                f"{c.effect} explains more of the error than {best.effect} ({c.gain:.0%} against {best.gain:.0%}) "
+                f"but is no confident answer ({_why_not(c)}): {best.effect} may be taking up part of the same "
+                f"mismatch" for c in above]
         slow = _speed_rivals(result, best.effect, speed_needs or {})
         if slow:
             need = max((speed_needs or {})[n] for n in [best.effect, *slow])
@@ -373,6 +357,17 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
                 f"({min(result.speeds):.3g}-{max(result.speeds):.3g} m/s): push faster and slower"]
         return best.effect, f"missing effect: {best.effect}", reasons
     return "none", "", reasons
+
+
+def _why_not(c: Candidate) -> str:
+    """Why a candidate is no confident answer, in words."""
+    if c.at_range_end:
+        return f"fitted at {c.value:.3g}, the end of its range"
+    if c.at_default:
+        return f"fitted at {c.value:.3g}, at its default"
+    if c.clears_null and c.shared:
+        return f"fitted at {c.value:.3g}, a value the null's data accept too"
+    return "its gain does not clear its null"
 
 
 def _speed_rivals(result: Probe, effect: str, speed_needs: dict[str, float]) -> list[str]:

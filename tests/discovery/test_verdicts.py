@@ -30,7 +30,7 @@ def test_a_value_at_the_end_of_its_range_is_never_the_answer_and_the_reason_is_g
     result = probe([damping, friction], {"damping": X, "table_friction": Y})
     found, verdict, reasons = _verdict(result, ["stiffness"])
     assert found == "none" and "end of its range" in reasons[0] and "damping" in reasons[0]
-    tilt = candidate("table_tilt", 0.2, 0.15, -0.35, 0.35)  # a second, inside its range: the answer
+    tilt = candidate("table_tilt", 0.2, 0.35, -0.35, 0.35)  # a second, inside its range, explaining more: the answer
     assert answer(probe([damping, tilt], {"damping": X, "table_tilt": Y}), ["stiffness"]) == "table_tilt"
 
 
@@ -191,19 +191,25 @@ def test_a_value_the_nulls_own_data_accept_is_shared_with_it_and_not_named():
                              {"table_friction": Y}), plain).answer == "table_friction"
 
 
-def test_an_effect_standing_in_for_one_that_moves_the_data_alike_and_explains_clearly_more_is_not_named():
+def test_an_effect_explaining_less_than_one_that_is_no_confident_answer_is_not_named():
     """A table friction of 1.4 recorded by another engine was fitted at the end of its range (never an
-    answer) with 87% of the error explained; damping, which moves the recordings alike, cleared its null
-    with 36% and was named: a confident wrong name. The better-explaining look-alike blocks it."""
-    rng = np.random.default_rng(0)
+    answer) explaining 87% of the error; damping cleared its null with 36% and was named: a confident
+    wrong name. A control whose damping, at its default, gained 37% (the properties' refit) had a tilt
+    named with 10%. Whatever explains more but is no answer leaves the lesser one unconfident."""
     friction = candidate("table_friction", 1.5, 0.87, 0.05, 1.5)  # at its range end
     damping = candidate("damping", 10.0, 0.36)
-    friction.samples, damping.samples = 0.87 + 0.02 * rng.standard_normal(400), 0.36 + 0.02 * rng.standard_normal(400)
-    found, verdict, reasons = _verdict(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"])
-    assert found == "none" and verdict == "inseparable: damping or table_friction"
-    assert "explains clearly more" in reasons[-1] and "87%" in reasons[-1]
-    # told apart by these data (orthogonal signatures): damping is named
-    assert answer(probe([friction, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "damping"
-    # alike, but the look-alike explains less: named
-    friction.gain, friction.samples = 0.2, 0.2 + 0.02 * rng.standard_normal(400)
-    assert answer(probe([friction, damping], {"table_friction": X, "damping": X}), ["stiffness"]) == "damping"
+    for signatures in ({"table_friction": X, "damping": X}, {"table_friction": X, "damping": Y}):
+        found, verdict, reasons = _verdict(probe([friction, damping], signatures), ["stiffness"])
+        assert found == "none" and verdict == "", reasons
+        assert "table_friction explains more of the error than damping (87% against 36%)" in reasons[-1]
+        assert "the end of its range" in reasons[-1]
+    refit = Candidate("damping", 1.17, 1.0, 0.37, (0.21, 0.53), null_gain=0.0, null_threshold=0.0, range=(0.0, 20.0))
+    tilt = Candidate("table_tilt", -0.021, 0.0, 0.10, (0.06, 0.13), null_gain=0.0, null_threshold=0.0,
+                     range=(-0.35, 0.35))
+    found, _, reasons = _verdict(probe([refit, tilt], {"damping": X, "table_tilt": Y}), ["stiffness"])
+    assert found == "none" and "at its default" in reasons[-1]
+    # what explains more only below its null blocks too; what explains less does not
+    loose = candidate("table_friction", 0.85, 0.75, 0.05, 1.5, clears=False)
+    assert answer(probe([loose, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "none"
+    loose.gain = 0.2
+    assert answer(probe([loose, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "damping"
