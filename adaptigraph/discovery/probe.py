@@ -407,13 +407,8 @@ class Diagnosis:
     reasons: list[str] = field(default_factory=list)  # why a candidate that cleared its null is not the answer
 
     def ranking(self) -> list[dict]:
-        return [{"effect": c.effect, "score": c.score, "interval": list(c.interval), "value": c.value,
-                 "gain": c.gain, "null_gain": c.null_gain, "null_threshold": c.null_threshold,
-                 "clears_null": c.clears_null, "default": c.default, "refitted": c.refitted,
-                 "range": list(c.range), "at_range_end": c.at_range_end, "at_default": c.at_default,
-                 "null_at_value": c.null_at_value, "null_at_value_interval": list(c.null_at_value_interval),
-                 "shared": c.shared}
-                for c in self.probe.candidates]
+        """Every candidate as JSON, best first (`Candidate.as_dict` without the coarse curve)."""
+        return [{k: v for k, v in c.as_dict().items() if k != "curve"} for c in self.probe.candidates]
 
 
 def diagnose(material: Material, episodes: list[Episode], null: Probe, config: ProbeConfig = ProbeConfig(),
@@ -452,7 +447,8 @@ def judge(material: Material, measured: Probe, null: Probe, quantile: float = Pr
 
 def probe_to_dict(p: Probe) -> dict:
     return {"material": p.material, "properties": p.properties, "base_error": p.base_error, "pushes": list(p.pushes),
-            "confusable": p.confusable, "speeds": list(p.speeds), "held_base": np.asarray(p.held_base).tolist(), "signatures": {k: v.tolist() for k, v in p.signatures.items()},
+            "confusable": p.confusable, "speeds": list(p.speeds), "held_base": np.asarray(p.held_base).tolist(),
+            "signatures": {k: v.tolist() for k, v in p.signatures.items()},
             "candidates": [{**{k: v for k, v in c.__dict__.items() if k != "samples"}, "samples": c.samples.tolist()}
                            for c in p.candidates]}
 
