@@ -2,7 +2,8 @@
 
     python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20 [--first-control 0]]
                                     [--episodes 2] [--pushes 4] [--tool-speed V[,V...]] [--only CASES]
-                                    [--simulator NAME [--null control|simulated]]
+                                    [--simulator NAME] [--frame-rate HZ] [--particles N] [--noise MM]
+                                    [--null control|simulated]
 
 The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.5 m/s,
 so that each rope's fit and held-out pushes hold one slow and one fast push (the registry's
@@ -24,7 +25,11 @@ the truth, and the wall time.
 A mismatched source (`--simulator pymunk_rope`): the measurements are recorded by another engine than
 the one the probe replays in, as a rig's are. The nulls are then control recordings of that source
 (`--null control`, the default there: `diagnose --control`), the shared one and each control's own,
-or simulated objects (`--null simulated`: a null that knows no mismatch, for comparison).
+or simulated objects (`--null simulated`: a null that knows no mismatch, for comparison). The project's own
+simulator with structural changes it cannot express is another such source: `--particles 64 --frame-rate 20
+--noise 1` records ropes of 64 simulated particles (another spacing and bending discretization than the
+probe's 40) at 20 frames a second with 1 mm of sensor noise on every point, measurements and control
+recordings alike (the same rig).
 
 Seeds: case k's seed s simulates data seed SEED_BASE + 37 k + s, the shared null SEED_BASE + 995 003,
 control c's own null SEED_BASE + 995 004 + c. SEED_BASE 5000 is the base the probe was tuned on.
@@ -98,9 +103,16 @@ def main() -> None:
     parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
     parser.add_argument("--simulator", help="record the measurements with this engine (e.g. pymunk_rope: model "
                                              "mismatch); the probe replays in the material's own")
+    parser.add_argument("--frame-rate", type=float, metavar="HZ",
+                        help="record at this frame rate (default: the registry's)")
+    parser.add_argument("--particles", type=int, metavar="N",
+                        help="record ropes simulated with N particles (another spacing; default: the registry's)")
+    parser.add_argument("--noise", type=float, default=0.0, metavar="MM",
+                        help="sensor noise (mm, i.i.d. per coordinate) on every recording of the source")
     parser.add_argument("--null", choices=["control", "simulated"],
                         help="nulls from control recordings of the measurements' source, or simulated objects "
-                             "(default: control with --simulator, else simulated, the same thing)")
+                             "(default: control when the source is not the material's own simulator as registered, else "
+                             "simulated, the same thing)")
     parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs, both "
                                           "probes) as JSON here, rewritten after every case")
     args = parser.parse_args()
@@ -108,18 +120,25 @@ def main() -> None:
     speeds = [float(v) for v in args.tool_speed.split(",")] if args.tool_speed else None
     if speeds:
         material = material.pushed_at(speeds)
-    source = material.recorded_by(args.simulator)  # what records the measurements (and control recordings)
-    null_kind = args.null or ("control" if args.simulator else "simulated")
+    source = material.recorded_by(args.simulator, args.frame_rate, args.particles)  # what records the measurements
+    # (and the control recordings); the rig's sensor on top
+    if args.noise < 0:
+        parser.error(f"--noise {args.noise:g}: must be >= 0 mm")
+    sensor = (lambda episodes, seed: with_noise(episodes, args.noise / 1e3, seed)) if args.noise else (lambda e, s: e)
+    mismatched = source is not material or args.noise > 0
+    null_kind = args.null or ("control" if mismatched else "simulated")
     config = ProbeConfig(workers=args.workers)
     started = time.perf_counter()
     def simulated_null(seed: int):
         recorder = source if null_kind == "control" else material
-        episodes = simulate_episodes(recorder, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
-                                     args.workers)
-        return probe(material, list(episodes), config, reference=True)
+        episodes = list(simulate_episodes(recorder, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
+                                          args.workers))
+        return probe(material, sensor(episodes, seed) if null_kind == "control" else episodes, config, reference=True)
 
     null = simulated_null(args.seed_base + NULL_OFFSET)
-    print(f"measurements recorded by {source.simulator}; nulls: {null_kind} ({args.null_objects} objects x "
+    recording = (f"{source.simulator}, {source.particles.simulated} particles, {source.interaction.frame_rate:g} Hz, "
+                 f"{args.noise:g} mm sensor noise")
+    print(f"measurements recorded by {recording}; nulls: {null_kind} ({args.null_objects} objects x "
           f"{args.pushes} pushes), base replay error {null.base_error * 1e3:.2f} mm, "
           f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
     cases = [("none", "control", None, s) for s in range(args.controls)]
@@ -141,7 +160,7 @@ def main() -> None:
             write_measurements(source, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
                                workers=args.workers, tool_speed=speeds, progress=False)
             with EpisodeReader(path) as reader:
-                episodes = list(reader)
+                episodes = sensor(list(reader), args.seed_base + 37 * k + seed)
             if amp == "unlisted":
                 episodes = UNLISTED[truth.removeprefix("unlisted: ")](episodes, seed)
             against = simulated_null(args.seed_base + NULL_OFFSET + 1 + seed) if amp == "control" else null
@@ -168,7 +187,7 @@ def main() -> None:
                   f"base {result.unexplained['base_mm']:.2f} mm vs null {result.unexplained['null_mm']:.2f} mm "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     names = list(material.effects)
-    print(f"\n{material.name} recorded by {source.simulator}, nulls {null_kind}: seed base {args.seed_base}"
+    print(f"\n{material.name} recorded by {recording}, nulls {null_kind}: seed base {args.seed_base}"
           f"{' (the tuning base)' if args.seed_base == TUNING_BASE else ''}; "
           f"{args.episodes} objects x {args.pushes} pushes per file, {args.seeds} seeds, {args.controls} controls, tool speed "
           f"{material.interaction.tool_speed} m/s; {time.perf_counter() - started:.0f} s in all")

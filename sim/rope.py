@@ -41,6 +41,7 @@ class RopeSimulator:
         self.n = ti.field(ti.i32, ())
         self.l0 = ti.field(ti.f64, ())  # segment rest length, m
         self.r = ti.field(ti.f64, ())  # rope radius, m
+        self.skip = ti.field(ti.i32, ())  # self-contact pairs are at least this many segments apart along the rope
         self.m = ti.field(ti.f64, ())  # particle mass, kg
         self.EI = ti.field(ti.f64, ())  # bending stiffness, N m^2
         self.mu = ti.field(ti.f64, ())  # table friction coefficient
@@ -84,6 +85,10 @@ class RopeSimulator:
         self.n[None] = n
         self.l0[None] = float(np.linalg.norm(np.diff(positions, axis=0), axis=1).mean())
         self.r[None] = radius
+        # particles closer along the rope than the contact distance 2r touch at rest: as self-contacts they
+        # would push a straight rope apart (at 64 particles a push launched a rope a metre); at the registry's
+        # 40 particles (l0 > r) only neighbours are such pairs
+        self.skip[None] = max(2, math.floor(2.0 * radius / self.l0[None]) + 1)
         self.table[None] = int(table)
         self.tool_on[None] = 0
         self.set_parameters(params)
@@ -227,7 +232,7 @@ class RopeSimulator:
         # pairs was a fifth of a substep (6.8 -> 5.5 us at 40 particles, measured)
         contact = 2.0 * self.r[None]
         for i in range(n):
-            for j in range(i + 2, n):
+            for j in range(i + self.skip[None], n):
                 d = self.p[j] - self.p[i]
                 if d.dot(d) < contact * contact:
                     dist = d.norm()

@@ -92,3 +92,28 @@ def test_a_stick_lowered_onto_the_rope_moves_it_aside_without_launching_it(sim, 
     assert np.abs(moved - x).max() < 0.08
     assert np.abs(sim.velocities()).max() < 0.5  # m/s
     assert np.allclose(np.linalg.norm(np.diff(moved, axis=0), axis=1), 0.25 / 29, rtol=0.01)  # lengths kept
+
+
+def test_a_finely_discretized_rope_lies_still_and_its_folds_still_collide(sim):
+    """At 64 particles on 25 cm the spacing (4 mm) is below the radius, so particles two and three apart
+    lie within the contact distance 2r of a straight rope at rest; as self-contacts they pushed it apart
+    (a push launched such a rope a metre). Folded back onto itself, its arms must still keep 2r apart."""
+    radius, n = 0.006, 64
+    x = straight(n, 0.25, height=radius)
+    sim.reset(x, radius, params())
+    sim.advance(0.3)
+    assert np.abs(sim.positions() - x).max() < 1e-6 and np.abs(sim.velocities()).max() < 1e-5
+
+    spacing = 0.25 / (n - 1)
+    arc = int(round(np.pi * 0.004 / spacing))  # a hairpin of 4 mm radius: arms 8 mm apart, inside 2r = 12 mm
+    arm = (n - arc) // 2
+    path = np.concatenate([np.c_[np.arange(arm)[::-1] * spacing, np.full(arm, -0.004)],
+                           np.c_[-0.004 * np.sin(np.linspace(0, np.pi, arc)), -0.004 * np.cos(np.linspace(0, np.pi, arc))],
+                           np.c_[np.arange(n - arm - arc) * spacing, np.full(n - arm - arc, 0.004)]])
+    folded = np.c_[path, np.full(n, radius)]
+    sim.reset(folded, radius, params(stiffness=1e-7))
+    sim.advance(0.2)
+    moved = sim.positions()
+    far = np.abs(np.subtract.outer(np.arange(n), np.arange(n))) >= arc + 4  # the arms' particles, not the bend's
+    gaps = np.linalg.norm(moved[:, None] - moved[None], axis=2)[far]
+    assert gaps.min() > 2 * radius * 0.95
