@@ -21,8 +21,10 @@ REFIT_POLISH = 1  # then a step of 1/8 towards the better neighbour: a rope's re
 JOINT_GRID = 100  # several properties whose product grid has at most this many points are searched on it jointly
 BRACKET_MOVES = 6  # times a candidate's bracket may move towards a better end, one new value a move: a large
 # effect can lie several grid steps from the coarse best (bench_discovery.py)
-VALUE_HALVINGS = 2  # then the value is refined by 1/2 and 1/4 of the grid step (one side each): the cost can be
-# sharper than a parabola near the truth
+VALUE_STEPS = 3  # then golden-section steps into the wider gap beside the best value tried: the cost can be
+# sharper than a parabola and lopsided near the truth (a slippery table of 0.185: 0.6 mm there, 3.9 at 0.258,
+# 6.6 at 0.319, 17.7 at 0.05; the vertex and steps towards the better neighbour never went below 0.258)
+GOLDEN = (3.0 - 5.0 ** 0.5) / 2.0  # 0.382: a golden-section step's share of the gap it falls into
 
 
 class LocalFit(NamedTuple):
@@ -201,8 +203,9 @@ class PhysicsFit:
         """The effect's value minimizing the fit cost with each object's φ refitted at every value tried
         (properties and effects trade off: a hidden tilt is partly fitted as stiffness by the base).
         Starts from the best three of the coarse grid (at the base's φ), moves the bracket while its end
-        is best, then tries the parabola's vertex and steps of half and a quarter of the grid's from the best
-        towards its better neighbour. Each refit starts from the φ of the best value tried near it, so that φ follows the
+        is best, then tries the parabola's vertex and `VALUE_STEPS` golden-section steps: from the best into
+        the wider gap to its nearest tried neighbours (a bracket that holds the minimum of a unimodal cost
+        whatever its shape). Each refit starts from the φ of the best value tried near it, so that φ follows the
         trade-off: for a hidden tilt of 0.315 the base put a rope of stiffness 0.70 (normalized) at the
         grid's end, 1.2, and refits from there alone stopped at 0.93. `coarse_errors`:
         the coarse grid's [pushes] errors at `phi`, replayed already (the first bracket's starts); `trials`:
@@ -240,11 +243,12 @@ class PhysicsFit:
         near = sorted(v for v in tried if abs(v - centre) <= spacing + 1e-12)
         if len(near) == 3:
             fit([parabola_vertex(np.array(near), np.array([tried[v].cost for v in near]))], tried[centre].phi)
-        for r in range(VALUE_HALVINGS):
+        for _ in range(VALUE_STEPS):
             best = min(tried, key=lambda v: tried[v].cost)
-            below, above = [v for v in tried if v < best], [v for v in tried if v > best]
-            # towards the better of its nearest neighbours tried: a parabola's or a V's minimum lies there
-            down = not above or bool(below and tried[max(below)].cost < tried[min(above)].cost)
-            fit([best + (-1.0 if down else 1.0) * spacing / 2 ** (r + 1)], tried[best].phi)  # from its φ
+            below = best - max((v for v in tried if v < best), default=best)
+            above = min((v for v in tried if v > best), default=best) - best
+            if max(below, above) <= 1e-9 * spacing:
+                break
+            fit([best - GOLDEN * below if below > above else best + GOLDEN * above], tried[best].phi)  # from its φ
         best = min(tried, key=lambda v: tried[v].cost)
         return best, self.complete(tried[best].phi, {name: best}, tried[best].errors)

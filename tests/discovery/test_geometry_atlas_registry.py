@@ -143,8 +143,8 @@ def test_the_refit_polish_steps_towards_the_better_neighbour_into_a_notch():
 def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
     """φ follows the trade-off along the value: every refit after the first bracket starts from the φ found
     at the best value tried so far, not from the base's (a tilt's refits from the base's φ stalled); and a
-    cost sharper than a parabola is refined by halving steps, each towards the best value's better neighbour.
-    The first bracket's starts are the coarse grid's replays, not replayed again."""
+    cost sharper than a parabola is refined by golden-section steps, each into the wider gap beside the best
+    value. The first bracket's starts are the coarse grid's replays, not replayed again."""
     from adaptigraph.discovery.fit import PhysicsFit
     from registry import get_material
 
@@ -163,15 +163,40 @@ def test_the_profile_search_refits_from_the_phi_of_the_best_value_near():
     coarse_errors = [np.full(3, 100.0 + g) for g in values]  # what the coarse grid replayed at the base's φ
     best, _ = search.profile_search("table_tilt", values, np.where(values == values[4], 0.0, 1.0), np.full((2, 1), -9.0),
                                     coarse_errors)
-    assert best == pytest.approx(0.3208, abs=0.002)  # the grid's 0.35 and halvings 0.292, then 0.321
+    assert best == pytest.approx(0.3208, abs=0.002)  # the grid's 0.35, then 0.305, 0.278 (worse), 0.322
     assert starts[0][1] == -9.0  # the first bracket from the base's φ
     assert [float(k[0]) for k in calls[0]] == pytest.approx([100.0 + v for v in starts[0][0]])  # not replayed again
     assert all(known is None for known in calls[1:])
-    # each halving one value, towards the better neighbour: 0.35 - 0.058 (0.233 is worse than 0.35), then up
-    assert [vs for vs, _ in starts[-2:]] == [(pytest.approx(0.35 - 0.35 / 6),), (pytest.approx(0.35 - 0.35 / 12),)]
+    # each step one value, 0.382 of the wider gap from the best: below 0.35 (nothing above), below 0.305
+    # (0.072 to 0.233 against 0.045 to 0.35), then above it (0.045 against 0.028 to 0.278)
+    g = (3 - 5 ** 0.5) / 2
+    first = 0.35 - g * (0.35 - values[5])
+    second = first - g * (first - values[5])
+    assert [vs for vs, _ in starts[-3:]] == [(pytest.approx(first),), (pytest.approx(second),),
+                                             (pytest.approx(first + g * (0.35 - first)),)]
     assert all(start != -9.0 for _, start in starts[1:])
     for vs, start in starts[1:]:  # each from the best value's φ tried before
         assert all(abs(v - start) <= (values[1] - values[0]) + 1e-9 for v in vs)
+
+
+def test_the_profile_search_finds_a_lopsided_minimum_on_the_far_side_of_the_grid_point():
+    """A slippery table's cost (friction 0.185, refitted φ, seed 6184 of the tuning base): steep below the
+    truth, shallow above, so the coarse grid's best is 0.258 and every value tried above it (the parabola's
+    vertex among them) is better than 0.05. Steps towards the better neighbour stayed at 0.258 (+40%);
+    the golden-section steps go into the wider gap below it."""
+    from adaptigraph.discovery.fit import PhysicsFit
+    from registry import get_material
+
+    material = get_material("rope")
+    effect = material.effects["table_friction"]
+    values = np.unique(np.concatenate([np.linspace(*effect.range, 7), [effect.default]]))
+    search = PhysicsFit.__new__(PhysicsFit)
+    search.material, search.props, search.say = material, [], lambda _msg: None
+    cost = lambda v: 127.0 * (0.185 - v) if v < 0.185 else 45.0 * (v - 0.185)  # mm, as measured around 0.185
+    search.local_fits = lambda start, name, vs, known=None: [LocalFit(cost(v), np.full(3, v), start) for v in vs]
+    coarse = np.where(values == effect.default, 0.0, 1.0)  # at the base's φ (fitted at the default) the default is best
+    best, _ = search.profile_search("table_friction", values, coarse, np.full((2, 1), 0.5), None)
+    assert best == pytest.approx(0.185, rel=0.05)
 
 
 def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():
