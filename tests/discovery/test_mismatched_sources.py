@@ -48,3 +48,26 @@ def test_measure_rejects_an_unknown_recording_in_one_line_writing_nothing(tmp_pa
                             "--json")
     assert code == 2 and message in one_json(stdout)["error"]
     assert not out.exists()
+
+
+def test_measure_at_a_finer_spacing_and_another_frame_rate_keeps_the_rope_on_the_table(tmp_path, capfd):
+    """64 particles (a spacing below the rope's radius) at 20 Hz: the second mismatched source of
+    bench_discovery.py. At this seed the rope was launched out of the workspace while it settled, and no
+    push could be sampled, when self-contact held particles two apart along the rope 2r apart."""
+    out = tmp_path / "fine.h5"
+    code, stdout, err = run(capfd, "measure", "--material", "rope", "--effect", "none", "--episodes", "2",
+                            "--pushes", "2", "--seed", "996003", "--particles", "64", "--frame-rate", "20",
+                            "--workers", "1", "--out", str(out), "--no-progress", "--json")
+    assert code == 0, err
+    validate_file(out)
+    from registry import get_material
+
+    x0, x1, y0, y1 = get_material("rope").interaction.workspace
+    with EpisodeReader(out) as reader:
+        for episode in reader:
+            for push in episode.pushes:
+                assert np.allclose(np.diff(push.time), 1 / 20, atol=1e-5)
+                xyz = push.object
+                assert ((xyz[..., 0] > x0) & (xyz[..., 0] < x1) & (xyz[..., 1] > y0) & (xyz[..., 1] < y1)).all()
+                assert np.abs(xyz[..., 2]).max() < 0.02  # on the table
+                assert np.linalg.norm(np.diff(xyz, axis=0), axis=2).max() < 0.05  # no point jumps 5 cm a frame
