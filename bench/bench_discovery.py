@@ -135,12 +135,17 @@ def main() -> None:
                                           args.workers))
         return probe(material, sensor(episodes, seed) if null_kind == "control" else episodes, config, reference=True)
 
-    null = simulated_null(args.seed_base + NULL_OFFSET)
     recording = (f"{source.simulator}, {source.particles.simulated} particles, {source.interaction.frame_rate:g} Hz, "
                  f"{args.noise:g} mm sensor noise")
-    print(f"measurements recorded by {recording}; nulls: {null_kind} ({args.null_objects} objects x "
-          f"{args.pushes} pushes), base replay error {null.base_error * 1e3:.2f} mm, "
-          f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
+    shared = []  # the shared null, probed when a case first needs it (controls have their own)
+
+    def shared_null():
+        if not shared:
+            shared.append(simulated_null(args.seed_base + NULL_OFFSET))
+            print(f"measurements recorded by {recording}; nulls: {null_kind} ({args.null_objects} objects x "
+                  f"{args.pushes} pushes), the shared null's base replay error {shared[0].base_error * 1e3:.2f} mm, "
+                  f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
+        return shared[0]
     cases = [("none", "control", None, s) for s in range(args.controls)]
     cases += [(name, amp, value, s) for name, e in material.effects.items()
               for amp, value in amplitudes(e).items() for s in range(args.seeds)]
@@ -163,7 +168,7 @@ def main() -> None:
                 episodes = sensor(list(reader), args.seed_base + 37 * k + seed)
             if amp == "unlisted":
                 episodes = UNLISTED[truth.removeprefix("unlisted: ")](episodes, seed)
-            against = simulated_null(args.seed_base + NULL_OFFSET + 1 + seed) if amp == "control" else null
+            against = simulated_null(args.seed_base + NULL_OFFSET + 1 + seed) if amp == "control" else shared_null()
             result = diagnose(material, episodes, against, config)
             ranked = [c.effect for c in result.probe.candidates]
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
