@@ -38,6 +38,7 @@ control c's own null SEED_BASE + 995 004 + c. SEED_BASE 5000 is the base the pro
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import tempfile
@@ -137,15 +138,14 @@ def main() -> None:
 
     recording = (f"{source.simulator}, {source.particles.simulated} particles, {source.interaction.frame_rate:g} Hz, "
                  f"{args.noise:g} mm sensor noise")
-    shared = []  # the shared null, probed when a case first needs it (controls have their own)
 
-    def shared_null():
-        if not shared:
-            shared.append(simulated_null(args.seed_base + NULL_OFFSET))
-            print(f"measurements recorded by {recording}; nulls: {null_kind} ({args.null_objects} objects x "
-                  f"{args.pushes} pushes), the shared null's base replay error {shared[0].base_error * 1e3:.2f} mm, "
-                  f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
-        return shared[0]
+    @functools.cache
+    def shared_null():  # probed when a case first needs it (controls have their own)
+        null = simulated_null(args.seed_base + NULL_OFFSET)
+        print(f"measurements recorded by {recording}; nulls: {null_kind} ({args.null_objects} objects x "
+              f"{args.pushes} pushes), the shared null's base replay error {null.base_error * 1e3:.2f} mm, "
+              f"{time.perf_counter() - started:.0f} s", file=sys.stderr)
+        return null
     cases = [("none", "control", None, s) for s in range(args.controls)]
     cases += [(name, amp, value, s) for name, e in material.effects.items()
               for amp, value in amplitudes(e).items() for s in range(args.seeds)]
