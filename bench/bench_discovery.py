@@ -188,7 +188,9 @@ def main() -> None:
                   f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "
                   f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ''} gain {best.gain:.1%}"
                   f"{' (clears its null)' if best.clears_null else ''}, the null's gain there {best.null_at_value:+.1%} "
-                  f"[{best.null_at_value_interval[0]:+.1%}, {best.null_at_value_interval[1]:+.1%}]; "
+                  f"[{best.null_at_value_interval[0]:+.1%}, {best.null_at_value_interval[1]:+.1%}], leaving each "
+                  f"object out {best.loo_gain:+.1%} [{best.loo_interval[0]:+.1%}, {best.loo_interval[1]:+.1%}] at "
+                  f"{', '.join(f'{v:.3g}' for v in best.loo_values)}; "
                   f"base {result.unexplained['base_mm']:.2f} mm vs null {result.unexplained['null_mm']:.2f} mm "
                   f"({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     names = list(material.effects)

@@ -366,7 +366,8 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
         print(f"  {row['effect']:15s} score {row['score']:+.3f}  interval [{row['interval'][0]:+.3f}, "
               f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
               f"{'  (at the end of its range)' if row['at_range_end'] else ''}"
-              f"{'  (clears the null)' if row['clears_null'] else ''}", file=sys.stderr)
+              f"{'  (clears the null)' if row['clears_null'] else ''}"
+              f"{'  (not carried over from object to object)' if not row['consistent'] else ''}", file=sys.stderr)
     for c in r["confusions"]:
         print(f"  cannot tell {c['a']} from {c['b']} (|cos| {c['cos']:.2f}); {c['separate_by']}", file=sys.stderr)
     print(f"report: {r['report']} (MLflow run {r['run_id']})", file=sys.stderr)

@@ -30,6 +30,8 @@ RANGE_END = 0.02  # of its declared range: a value fitted this close to an end i
 MISMATCH = 2.0  # base replay error above this multiple of the null's: the simulator cannot reproduce the data
 SHARED_LEVEL = 0.95  # a candidate's value is a change from the null only where the null's held-out gain
 # there is below 0 in this share of the bootstrap resamples (the upper end of its 5-95% interval)
+LOO_LEVEL = 0.05  # a candidate is consistent across objects when its leave-one-object-out gain's bootstrap
+# bound at this level is above 0: the value fitted on the other objects improves the left-out ones' pushes
 PROFILED = 3  # candidates given the profile search (those whose coarse grid lowers the fit cost most): a small
 # effect may lower no coarse cost at the base's φ, so the best one alone is not enough (bench_discovery.py)
 
@@ -63,6 +65,10 @@ class Candidate:
     # value it tried (φ refitted where the profile search tried it), for `null_gain_at`
     null_at_value: float = float("nan")  # the null's held-out gain at this candidate's value
     null_at_value_interval: tuple[float, float] = (float("nan"), float("nan"))  # its bootstrap 5-95%
+    loo_gain: float = float("nan")  # leave-one-object-out: the share of each object's fit-push error removed at
+    # the value fitted on the other objects alone (`leave_one_out`); nan with one object
+    loo_interval: tuple[float, float] = (float("nan"), float("nan"))  # its bootstrap 5-95% over fit pushes
+    loo_values: list = field(default_factory=list)  # per object the value the others fitted, registry units
 
     def _near(self, *points: float) -> bool:
         """The fitted value within `RANGE_END` of the declared range's width from any of `points`."""
@@ -88,6 +94,13 @@ class Candidate:
         return bool(np.isfinite(self.null_at_value_interval[1]) and self.null_at_value_interval[1] >= 0)
 
     @property
+    def consistent(self) -> bool:
+        """The value the other objects fit improves each left-out object's pushes (the leave-one-object-out
+        gain's 5% bootstrap bound above 0), or there is one object only: one effect all objects share, not a
+        knob soaking up what differs between them."""
+        return not np.isfinite(self.loo_interval[0]) or self.loo_interval[0] > 0  # (the `LOO_LEVEL` bound)
+
+    @property
     def score(self) -> float:
         """Gain beyond the null."""
         return self.gain - (self.null_gain if np.isfinite(self.null_gain) else 0.0)
@@ -105,7 +118,8 @@ class Candidate:
                 "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
                 "at_range_end": self.at_range_end, "at_default": self.at_default,
                 "null_at_value": self.null_at_value, "null_at_value_interval": list(self.null_at_value_interval),
-                "shared": self.shared}
+                "shared": self.shared, "loo_gain": self.loo_gain, "loo_interval": list(self.loo_interval),
+                "loo_values": list(self.loo_values), "consistent": self.consistent}
 
 
 @dataclass
@@ -205,6 +219,8 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     rng = np.random.default_rng(config.seed)
     held = np.flatnonzero(held_mask)
     draws = rng.integers(0, len(held), size=(config.bootstrap, len(held)))
+    fitted = np.flatnonzero(fit_mask)
+    fit_draws = rng.integers(0, len(fitted), size=(config.bootstrap, len(fitted)))
     coarse = {}
     for name in names:
         effect = material.effects[name]
@@ -231,12 +247,19 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
+        tried = {float(v): err for v, err in zip(values, errors_)}  # at the base's φ beyond the searched span
+        if trials:
+            tried = {v: err for v, err in tried.items() if not min(trials) <= v <= max(trials)}
+            tried.update({float(v): f.errors for v, f in trials.items()})
+        tried[float(effect.default)] = base  # (φ refitted at the default as at every value searched)
+        loo = leave_one_out(base, tried, fit_mask, fit.owner, fit_draws)
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
                                  refitted=name in profiled, range=tuple(map(float, effect.range)),
                                  reference=_reference(fit, name, values, phi, errors_, trials)
-                                 if reference and name in answerable else []))
+                                 if reference and name in answerable else [],
+                                 loo_gain=loo[0], loo_interval=loo[1], loo_values=loo[2]))
         # signature: change of the outcome per unit of the effect's range around its default
         i = int(np.searchsorted(values, effect.default))
         a, b = (i - 1, i) if i > 0 else (0, 1)
@@ -250,6 +273,35 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
                  (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds, base[held])
+
+
+def leave_one_out(base: np.ndarray, tried: dict[float, np.ndarray], fit_mask: np.ndarray, owner: np.ndarray,
+                  draws: np.ndarray) -> tuple[float, tuple[float, float], list[float]]:
+    """Whether one value of an effect serves every object: per object, the value among those `tried`
+    (value -> [pushes] errors, each object's φ fitted at it on its fit pushes) with the lowest fit cost on
+    the other objects, and the share of that object's fit-push error (`base`: every effect at its default)
+    removed there. A missing effect all objects share gains on each left-out object about as it does
+    in-sample; a knob soaking up what differs between objects (one rope's mismatch looking like drag, the
+    other's not) loses on the objects that did not choose it.
+
+    Returns the pooled gain, its bootstrap 5-95% interval over fit pushes (`draws`: [resamples, fit
+    pushes] indices into the fit pushes) and per object the value chosen; nan with one object."""
+    objects = int(owner.max()) + 1 if len(owner) else 0
+    if objects < 2 or not tried:
+        return float("nan"), (float("nan"), float("nan")), []
+    values = sorted(tried)
+    errors = np.array([tried[v] for v in values])  # [values, pushes]
+    gains, chosen = np.zeros(len(base)), []
+    for o in range(objects):
+        others, mine = fit_mask & (owner != o), fit_mask & (owner == o)
+        at = int(np.argmin(errors[:, others].mean(axis=1)))
+        chosen.append(float(values[at]))
+        gains[mine] = base[mine] - errors[at, mine]
+    k = np.flatnonzero(fit_mask)
+    g, b = gains[k], base[k]
+    boot = g[draws].sum(axis=1) / b[draws].sum(axis=1)
+    return (float(g.sum() / b.sum()), (float(np.quantile(boot, LOO_LEVEL)), float(np.quantile(boot, 1 - LOO_LEVEL))),
+            chosen)
 
 
 def _reference(fit: PhysicsFit, name: str, values: np.ndarray, phi: np.ndarray, coarse_errors: list[np.ndarray],
@@ -331,7 +383,12 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
                 f"{c.null_at_value:+.1%}, 5-95% [{c.null_at_value_interval[0]:+.1%}, {c.null_at_value_interval[1]:+.1%}]): "
                 f"shared with the null (a control on the same rig: the rig's), not a change from it"
                 for c in clearing if c.shared and not (c.at_range_end or c.at_default)]
-    clearing = [c for c in clearing if not (c.at_range_end or c.at_default or c.shared)]
+    reasons += [f"{c.effect} fitted at {c.value:.3g}, but the value the other objects fit does not improve each "
+                f"left-out object's pushes (leave-one-object-out gain {c.loo_gain:+.1%}, 5-95% "
+                f"[{c.loo_interval[0]:+.1%}, {c.loo_interval[1]:+.1%}]; values {', '.join(f'{v:.3g}' for v in c.loo_values)}): "
+                f"a knob soaking up what differs between the objects, not one effect they share"
+                for c in clearing if not c.consistent and not (c.at_range_end or c.at_default or c.shared)]
+    clearing = [c for c in clearing if not (c.at_range_end or c.at_default or c.shared or not c.consistent)]
     if clearing:
         best = clearing[0]
         confused = {b if a == best.effect else a for a, b, _ in result.confused_pairs() if best.effect in (a, b)}
@@ -367,6 +424,8 @@ def _why_not(c: Candidate) -> str:
         return f"fitted at {c.value:.3g}, at its default"
     if c.clears_null and c.shared:
         return f"fitted at {c.value:.3g}, a value the null's data accept too"
+    if c.clears_null and not c.consistent:
+        return f"fitted at {c.value:.3g}, a value the other objects' pushes do not share"
     return "its gain does not clear its null"
 
 
@@ -458,7 +517,8 @@ def probe_from_dict(d: dict) -> Probe:
                                "samples": np.asarray(c["samples"]),
                                "range": tuple(c.get("range", (float("nan"), float("nan")))),
                                "reference": [(v, list(e)) for v, e in c.get("reference", [])],
-                               "null_at_value_interval": tuple(c.get("null_at_value_interval", (float("nan"),) * 2))})
+                               "null_at_value_interval": tuple(c.get("null_at_value_interval", (float("nan"),) * 2)),
+                               "loo_interval": tuple(c.get("loo_interval", (float("nan"),) * 2))})
                   for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
                  {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"],

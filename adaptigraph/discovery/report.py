@@ -192,6 +192,16 @@ def _at_value(c) -> str:
     return f"{c.null_at_value:+.1%} [{low:+.1%}, {high:+.1%}]" + (" (shared)" if c.shared else "")
 
 
+def _loo(c) -> str:
+    """The leave-one-object-out gain with its interval and the values the other objects chose ('' with one
+    object)."""
+    if not np.isfinite(c.loo_gain):
+        return ""
+    low, high = c.loo_interval
+    values = ", ".join(f"{v:.3g}" for v in c.loo_values)
+    return f"{c.loo_gain:+.1%} [{low:+.1%}, {high:+.1%}] at {values}" + ("" if c.consistent else " (not shared)")
+
+
 def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | None, notes: list[str]) -> Path:
     """The diagnosis for a person: the verdict, what is left unexplained, the ranking, what the data cannot
     tell apart, and each object's fitted properties with their units."""
@@ -204,9 +214,9 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
     body.extend(f"<p class=note>{html.escape(r)}</p>" for r in diagnosis.reasons)
     body += ["<h2>Ranking (gain beyond the null)</h2>",
              _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "null's gain at the value",
-                     "fitted value", "default", "range", "clears null", "φ refitted"],
+                     "leaving each object out", "fitted value", "default", "range", "clears null", "φ refitted"],
                     [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold,
-                      _at_value(c),
+                      _at_value(c), _loo(c),
                       _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else ""),
                       c.default, f"{c.range[0]:g} to {c.range[1]:g}" + (" (fitted at its end)" if c.at_range_end else ""),
                       c.clears_null, c.refitted] for c in probe.candidates],
@@ -216,7 +226,10 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
               f"φ refitted: each object's properties refitted at every value tried (the profile search of the "
               f"most promising candidates), else held at the base's fit. The null's gain at the value: its own "
               f"held-out pushes replayed at the fitted value, with the 5-95% interval; a value they do not "
-              f"reject is shared with the null (a control's rig), not a change from it.</p>"),
+              f"reject is shared with the null (a control's rig), not a change from it. Leaving each object out: "
+              f"per object the value the other objects fit, and the share of the left-out objects' fit-push error "
+              f"it removes (5-95% over pushes); a value that does not carry over is not one effect the objects "
+              f"share.</p>"),
              _png(diagnosis_plots(probe))]
     if diagnosis.confusions:
         body.append("<h2>What these data cannot tell apart</h2>")

@@ -213,3 +213,42 @@ def test_an_effect_explaining_less_than_one_that_is_no_confident_answer_is_not_n
     assert answer(probe([loose, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "none"
     loose.gain = 0.2
     assert answer(probe([loose, damping], {"table_friction": X, "damping": Y}), ["stiffness"]) == "damping"
+
+
+def test_leaving_each_object_out_tells_one_shared_effect_from_a_knob_soaking_up_one_objects_mismatch():
+    """Two ropes, two fit pushes each, an effect tried at 1 (its default), 1.8 and 3. Where both ropes'
+    errors fall at 1.8, the value the other rope fits carries over and removes what it removes in-sample;
+    where only one rope's fall (its mismatch looks like drag, the other's not), the other rope's value is
+    the default for the first (nothing removed) and 1.8 costs the second: the pooled gain is below 0."""
+    from adaptigraph.discovery.probe import leave_one_out
+
+    fit_mask = np.array([True, True, False, True, True, False])
+    owner = np.array([0, 0, 0, 1, 1, 1])
+    base = np.array([2.0, 4.0, 3.0, 2.0, 2.0, 3.0])
+    draws = np.random.default_rng(0).integers(0, 4, size=(400, 4))
+    nan = np.nan
+    shared = {1.0: base, 1.8: np.array([1.0, 2.0, nan, 1.0, 1.5, nan]), 3.0: np.array([1.5, 3.0, nan, 1.8, 1.9, nan])}
+    gain, (low, high), values = leave_one_out(base, shared, fit_mask, owner, draws)
+    assert values == [1.8, 1.8] and gain == pytest.approx((1 + 2 + 1 + 0.5) / 10) and 0 < low <= gain <= high
+    alone = {1.0: base, 1.8: np.array([1.0, 2.0, nan, 2.4, 2.6, nan]), 3.0: np.array([1.5, 3.0, nan, 2.8, 3.0, nan])}
+    gain, (low, high), values = leave_one_out(base, alone, fit_mask, owner, draws)
+    assert values == [1.0, 1.8] and gain == pytest.approx((0 + 0 - 0.4 - 0.6) / 10) and high < 0
+    # one object: nothing to leave out
+    assert np.isnan(leave_one_out(base[:3], {v: e[:3] for v, e in shared.items()}, fit_mask[:3], owner[:3],
+                                  draws)[0])
+
+
+def test_a_value_that_does_not_carry_over_from_object_to_object_is_not_named_and_the_reason_is_given():
+    """A control recorded at 64 particles, 20 Hz and 1 mm of noise had damping named at 1.79 /s (gain
+    25.5%, clearing a null whose own search stopped at the default): a value one rope wanted."""
+    damping = candidate("damping", 1.79, 0.255)
+    damping.loo_gain, damping.loo_interval, damping.loo_values = -0.08, (-0.2, 0.03), [1.0, 1.79]
+    assert not damping.consistent and damping.as_dict()["consistent"] is False
+    found, verdict, reasons = _verdict(probe([damping], {"damping": X}), ["stiffness"])
+    assert found == "none" and "leave-one-object-out gain -8.0%" in reasons[0] and "1, 1.79" in reasons[0]
+    damping.loo_gain, damping.loo_interval, damping.loo_values = 0.2, (0.1, 0.3), [1.8, 1.78]
+    assert damping.consistent and answer(probe([damping], {"damping": X}), ["stiffness"]) == "damping"
+    restored = probe_from_dict(probe_to_dict(probe([damping], {"damping": X}))).candidates[0]
+    assert restored.loo_interval == (0.1, 0.3) and restored.loo_values == [1.8, 1.78]
+    # one object: consistent by default (nothing to leave out), as files written before the check read
+    assert candidate("damping", 1.79, 0.255).consistent
