@@ -18,6 +18,18 @@ from adaptigraph.settings import configure_environment  # noqa: E402
 configure_environment()
 
 
+# the slowest files (seconds each, one worker alone), run first: two workers (`-n 2 --dist loadfile`, a file
+# stays on one worker) then finish together instead of one waiting out the last long file
+SLOWEST_FIRST = ("tests/discovery/test_discovery_flows.py", "tests/orchestration/test_servers_e2e.py",
+                 "tests/planning/test_plan_cli.py", "tests/discovery/test_box_discovery.py", "tests/test_cli.py",
+                 "tests/test_interrupt.py", "tests/orchestration/test_sweep.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable: a file keeps its order
+
+
 def pytest_sessionfinish(session, exitstatus):
     """Stop Prefect's temporary server while pytest's streams are still open (it logs as it stops)."""
     server = sys.modules.get("prefect.server.api.server")

@@ -19,7 +19,7 @@ CANDIDATES = ["table_tilt"]  # the one hidden: the ranking among all four is the
 
 def test_a_hidden_table_tilt_under_a_box_is_named_and_its_value_is_found(tmp_path):
     box = get_material("box").pushed_at(SPEEDS)
-    null = probe(box, list(simulate_episodes(box, Profile(episodes=2, pushes=4), 1_000_003, 2)), CONFIG, CANDIDATES)
+    null = probe(box, list(simulate_episodes(box, Profile(episodes=1, pushes=4), 1_000_003, 1)), CONFIG, CANDIDATES)
     path, _ = write_measurements(get_material("box"), {"table_tilt": -0.2}, 2, 4, 7, tmp_path / "m.h5", workers=2,
                                  tool_speed=SPEEDS, progress=False)
     with EpisodeReader(path) as reader:

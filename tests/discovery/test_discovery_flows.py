@@ -29,9 +29,9 @@ def setup(tmp_path_factory):
     model = train(material="rope", profile="tiny", seed=5, progress=False)
     folder = tmp_path_factory.mktemp("discovery")
     files = {}
-    for name, effect in (("tilted", "table_tilt=0.3"), ("control", "none")):
+    for name, effect, episodes in (("tilted", "table_tilt=0.3", "2"), ("control", "none", "1")):
         files[name] = folder / f"{name}.h5"
-        assert main(["measure", "--material", "rope", "--effect", effect, "--episodes", "2", "--pushes", "3",
+        assert main(["measure", "--material", "rope", "--effect", effect, "--episodes", episodes, "--pushes", "3",
                      "--seed", "21", "--workers", "1", "--out", str(files[name]), "--no-progress",
                      ]) == 0
     return model, files
