@@ -102,6 +102,10 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     # one fit push per rope: the protocol's ±25% is measured by bench/bench_discovery.py on more data
     assert 0.3 * 0.7 <= tilted["ranking"][0]["value"] <= 0.3 * 1.3
     assert {r["effect"] for r in tilted["ranking"]} == {"table_friction", "mass", "damping", "table_tilt"}
+    # one tilt under both ropes: the value each rope's partner fits carries over to it
+    top = tilted["ranking"][0]
+    assert top["consistent"] and top["loo_interval"][0] > 0 and len(top["loo_values"]) == 2
+    assert all(abs(v - top["value"]) <= 0.3 * 0.3 for v in top["loo_values"]), top["loo_values"]
     left = tilted["unexplained"]
     assert 0 < left["mm"] < left["base_mm"] and left["share"] == pytest.approx(left["mm"] / left["base_mm"])
     # the registry declares rope mass absorbed by stiffness (only EI/m moves a rope): always reported
