@@ -112,7 +112,7 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     assert any({c["a"], c["b"]} == {"stiffness", "mass"} for c in tilted["confusions"])
     html = Path(tilted["report"]).read_text()
     assert "missing effect: table_tilt" in html and "Left unexplained" in html and "N*m^2" in html
-    assert "null&#x27;s gain at the value" in html  # (headers are escaped)
+    assert "null&#x27;s gain at the value" in html and "leaving each object out" in html  # (headers are escaped)
     # the null from a control recording of the same rig instead of simulated objects
     code, controlled = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
                                          str(files["tilted"]), "--pushes", "1", "--trials", "4", "--workers", "2",
