@@ -367,7 +367,8 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
               f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
               f"{'  (at the end of its range)' if row['at_range_end'] else ''}"
               f"{'  (clears the null)' if row['clears_null'] else ''}"
-              f"{'  (not carried over from object to object)' if not row['consistent'] else ''}", file=sys.stderr)
+              f"{'  (not carried over from object to object)' if row['clears_null'] and not row['consistent'] else ''}",
+              file=sys.stderr)
     for c in r["confusions"]:
         print(f"  cannot tell {c['a']} from {c['b']} (|cos| {c['cos']:.2f}); {c['separate_by']}", file=sys.stderr)
     print(f"report: {r['report']} (MLflow run {r['run_id']})", file=sys.stderr)

@@ -199,7 +199,9 @@ def _loo(c) -> str:
         return ""
     low, high = c.loo_interval
     values = ", ".join(f"{v:.3g}" for v in c.loo_values)
-    return f"{c.loo_gain:+.1%} [{low:+.1%}, {high:+.1%}] at {values}" + ("" if c.consistent else " (not shared)")
+    # (marked only where it decides: a value at the default removes nothing in-sample or out)
+    return f"{c.loo_gain:+.1%} [{low:+.1%}, {high:+.1%}] at {values}" + (
+        " (not shared)" if c.clears_null and not c.consistent else "")
 
 
 def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | None, notes: list[str]) -> Path:

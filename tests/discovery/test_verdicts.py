@@ -252,3 +252,16 @@ def test_a_value_that_does_not_carry_over_from_object_to_object_is_not_named_and
     assert restored.loo_interval == (0.1, 0.3) and restored.loo_values == [1.8, 1.78]
     # one object: consistent by default (nothing to leave out), as files written before the check read
     assert candidate("damping", 1.79, 0.255).consistent
+
+
+def test_the_report_marks_a_value_that_does_not_carry_over_only_where_it_decides():
+    from adaptigraph.discovery.report import _loo
+
+    damping = candidate("damping", 1.79, 0.255)
+    damping.loo_gain, damping.loo_interval, damping.loo_values = -1.71, (-3.17, 0.144), [1.79, 4.33]
+    assert _loo(damping) == "-171.0% [-317.0%, +14.4%] at 1.79, 4.33 (not shared)"
+    # at its default a candidate removes nothing in-sample or out (a bound of 0): no mark, it is no answer anyway
+    idle = candidate("damping", 1.0, 0.0, clears=False)
+    idle.loo_gain, idle.loo_interval, idle.loo_values = 0.0, (0.0, 0.0), [1.0, 1.0]
+    assert not idle.consistent and _loo(idle) == "+0.0% [+0.0%, +0.0%] at 1, 1"
+    assert _loo(candidate("damping", 1.79, 0.255)) == ""  # one object: nothing left out
