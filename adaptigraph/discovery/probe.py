@@ -247,10 +247,7 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         gains = base[held] - at_best[held]
         total = base[held].sum()
         boot = (gains[draws].sum(axis=1) / base[held][draws].sum(axis=1))
-        tried = {float(v): err for v, err in zip(values, errors_)}  # at the base's φ beyond the searched span
-        if trials:
-            tried = {v: err for v, err in tried.items() if not min(trials) <= v <= max(trials)}
-            tried.update({float(v): f.errors for v, f in trials.items()})
+        tried = {v: err for v, (_, err) in _tried(values, phi, errors_, trials).items()}
         tried[float(effect.default)] = base  # (φ refitted at the default as at every value searched)
         loo = leave_one_out(base, tried, fit_mask, fit.owner, fit_draws)
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
@@ -304,15 +301,21 @@ def leave_one_out(base: np.ndarray, tried: dict[float, np.ndarray], fit_mask: np
             chosen)
 
 
-def _reference(fit: PhysicsFit, name: str, values: np.ndarray, phi: np.ndarray, coarse_errors: list[np.ndarray],
-               trials: dict) -> list:
-    """[(value, [held-out pushes] errors)] of effect `name` at every value tried: the profile search's
+def _tried(values: np.ndarray, phi: np.ndarray, coarse_errors: list[np.ndarray], trials: dict) -> dict:
+    """Every value of an effect tried -> (φ [E, P], [pushes] errors on the fit pushes): the profile search's
     (φ refitted) over the span it searched, the coarse grid's (the base's φ) beyond it: a coarse value
     between refitted ones, at the base's φ, would put a spike into the curve."""
     spacing = float(np.diff(values).max())
     lo, hi = (min(trials) - 1e-9 * spacing, max(trials) + 1e-9 * spacing) if trials else (np.inf, -np.inf)
     points = {float(v): (phi, err) for v, err in zip(values, coarse_errors) if not lo <= v <= hi}
     points.update({float(v): (f.phi, f.errors) for v, f in trials.items()})
+    return points
+
+
+def _reference(fit: PhysicsFit, name: str, values: np.ndarray, phi: np.ndarray, coarse_errors: list[np.ndarray],
+               trials: dict) -> list:
+    """[(value, [held-out pushes] errors)] of effect `name` at every value tried (`_tried`)."""
+    points = _tried(values, phi, coarse_errors, trials)
     order = sorted(points)
     _, held = fit.errors.run([[fit.params(row, {name: v}) for row in points[v][0]] for v in order], fit.held_mask)
     return [(v, err[fit.held_mask].tolist()) for v, err in zip(order, held)]
