@@ -186,7 +186,7 @@ def main() -> None:
             best = result.probe.candidates[0]
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
                   f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "
-                  f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ''} gain {best.gain:.1%}"
+                  f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ' (beyond declared)' if best.beyond_declared else ''} gain {best.gain:.1%}"
                   f"{' (clears its null)' if best.clears_null else ''}, the null's gain there {best.null_at_value:+.1%} "
                   f"[{best.null_at_value_interval[0]:+.1%}, {best.null_at_value_interval[1]:+.1%}], leaving each "
                   f"object out {best.loo_gain:+.1%} [{best.loo_interval[0]:+.1%}, {best.loo_interval[1]:+.1%}] at "

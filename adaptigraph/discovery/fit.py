@@ -59,6 +59,16 @@ def towards_better(points: dict[float, float], step: float) -> float:
     return xs[i] + float(np.sign(to - xs[i])) * min(step, 0.5 * abs(to - xs[i]))
 
 
+def searched_range(effect, extension: float) -> tuple[float, float]:
+    """The values of an effect the profile search may reach: its declared range widened by `extension` of
+    its width on either side, within its physical bounds (the range where none are declared). A rig's
+    friction of 1.4 looks like more than the declared 1.5 to a simulator that slides a little more easily
+    (bench_discovery.py, the mismatched sources), as a property's value beyond its training range does."""
+    lo, hi = effect.range
+    bounds = effect.bounds if effect.bounds is not None else effect.range
+    return float(max(lo - extension * (hi - lo), bounds[0])), float(min(hi + extension * (hi - lo), bounds[1]))
+
+
 def simulator_parameters(material: Material, phi_unit: np.ndarray,
                          effects: dict[str, float] | None = None) -> dict[str, float]:
     """The simulator's parameters of one object: normalized φ (the registry's property order) in registry
@@ -73,10 +83,16 @@ class PhysicsFit:
 
     Args:
         grid: normalized φ values of the first, coarse search (equally spaced).
+        effect_extension: how far beyond an effect's declared range its profile search may go, a share of
+            the range's width (`searched_range`).
     """
 
-    def __init__(self, material: Material, errors: ReplayErrors, grid: np.ndarray, say=None):
+    effect_extension = 0.0  # of an effect's declared width, searched beyond either end (`searched_range`)
+
+    def __init__(self, material: Material, errors: ReplayErrors, grid: np.ndarray, say=None,
+                 effect_extension: float = 0.0):
         self.material, self.errors, self.grid = material, errors, grid
+        self.effect_extension = effect_extension
         self.step = grid[1] - grid[0]
         self.props = list(material.properties.items())
         self.fit_mask, self.held_mask = errors.masks()
@@ -211,7 +227,7 @@ class PhysicsFit:
         the coarse grid's [pushes] errors at `phi`, replayed already (the first bracket's starts); `trials`:
         a dict filled with every value tried -> its `LocalFit`. Returns (value, [pushes] errors)."""
         self.say(f"candidate {name}: {', '.join(p for p, _ in self.props)} refitted along the value")
-        lo, hi = self.material.effects[name].range
+        lo, hi = searched_range(self.material.effects[name], self.effect_extension)
         # the coarse grid's step: the default inserted into it splits one interval (damping's default 1 in
         # steps of 3.3 made the step 1, and a bracket moving 2 steps stopped short of a large damping)
         spacing = float(np.diff(values).max())

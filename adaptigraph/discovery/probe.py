@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adaptigraph.discovery.fit import PhysicsFit
+from adaptigraph.discovery.fit import PhysicsFit, searched_range
 from adaptigraph.discovery.replay_errors import ReplayErrors
 from adaptigraph.episodes import Episode
 from registry import Material
@@ -40,7 +40,8 @@ PROFILED = 3  # candidates given the profile search (those whose coarse grid low
 class ProbeConfig:
     property_grid: int = 10  # normalized φ values tried per object, over [-extension, 1 + extension]
     effect_grid: int = 7  # values tried per candidate over its declared range (its default is added)
-    extension: float = 0.2  # as in estimation: objects beyond the training range are found
+    extension: float = 0.2  # as in estimation: objects beyond the training range are found; an effect's profile
+    # search goes as far beyond its declared range (share of its width, within its bounds: `searched_range`)
     bootstrap: int = 400  # resamples of the held-out pushes for intervals and the null's percentile
     null_quantile: float = 0.99  # a candidate must clear this percentile of its null gain
     confusable: float = 0.9  # |cos| of two signatures above which the data cannot tell them apart
@@ -60,7 +61,8 @@ class Candidate:
     curve: list[tuple[float, float]] = field(default_factory=list)  # (value, mean fit error) over the grid
     refitted: bool = False  # φ refitted along the value (the profile search): the gain is beyond what φ absorbs
     samples: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap gains
-    range: tuple[float, float] = (float("nan"), float("nan"))  # the declared range searched, registry units
+    range: tuple[float, float] = (float("nan"), float("nan"))  # the range searched, registry units (`searched_range`)
+    declared: tuple[float, float] = (float("nan"), float("nan"))  # the registry's range (nan: the one searched)
     reference: list = field(default_factory=list)  # a null's: [(value, [held-out pushes] errors, m)] at every
     # value it tried (φ refitted where the profile search tried it), for `null_gain_at`
     null_at_value: float = float("nan")  # the null's held-out gain at this candidate's value
@@ -70,17 +72,26 @@ class Candidate:
     loo_interval: tuple[float, float] = (float("nan"), float("nan"))  # its bootstrap 5-95% over fit pushes
     loo_values: list = field(default_factory=list)  # per object the value the others fitted, registry units
 
+    def _declared(self) -> tuple[float, float]:
+        return self.declared if all(np.isfinite(self.declared)) else self.range
+
     def _near(self, *points: float) -> bool:
         """The fitted value within `RANGE_END` of the declared range's width from any of `points`."""
-        low, high = self.range
+        low, high = self._declared()
         if not (np.isfinite(low) and np.isfinite(high)) or high <= low:
             return False
         return bool(min(abs(self.value - x) for x in points) <= RANGE_END * (high - low))
 
     @property
     def at_range_end(self) -> bool:
-        """Fitted at an end of the declared range searched."""
+        """Fitted at an end of the range searched."""
         return self._near(*self.range)
+
+    @property
+    def beyond_declared(self) -> bool:
+        """Fitted outside the registry's range (inside the wider range searched)."""
+        low, high = self._declared()
+        return bool(self.value < low or self.value > high)
 
     @property
     def at_default(self) -> bool:
@@ -116,7 +127,7 @@ class Candidate:
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
                 "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
-                "at_range_end": self.at_range_end, "at_default": self.at_default,
+                "declared": list(self._declared()), "beyond_declared": self.beyond_declared, "at_range_end": self.at_range_end, "at_default": self.at_default,
                 "null_at_value": self.null_at_value, "null_at_value_interval": list(self.null_at_value_interval),
                 "shared": self.shared, "loo_gain": self.loo_gain, "loo_interval": list(self.loo_interval),
                 "loo_values": list(self.loo_values), "consistent": self.consistent}
@@ -194,7 +205,7 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
 def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, names: list[str],
            errors: ReplayErrors, progress, reference: bool = False) -> Probe:
     fit = PhysicsFit(material, errors, np.linspace(-config.extension, 1 + config.extension, config.property_grid),
-                     progress)
+                     progress, effect_extension=config.extension)
     props, grid, step, fit_mask, held_mask = fit.props, fit.grid, fit.step, fit.fit_mask, fit.held_mask
 
     # base: φ per object, every effect at its default
@@ -253,7 +264,9 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
-                                 refitted=name in profiled, range=tuple(map(float, effect.range)),
+                                 refitted=name in profiled,
+                                 range=searched_range(effect, config.extension if name in profiled else 0.0),
+                                 declared=tuple(map(float, effect.range)),
                                  reference=_reference(fit, name, values, phi, errors_, trials)
                                  if reference and name in answerable else [],
                                  loo_gain=loo[0], loo_interval=loo[1], loo_values=loo[2]))
@@ -378,8 +391,9 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
     """(answer, verdict, reasons): the answer and, in words, why no confident answer when there is none."""
     skip = absorbed(result, set(properties)) | set(declared_absorbed)
     clearing = [c for c in result.candidates if c.clears_null and c.effect not in skip]
-    reasons = [f"{c.effect} fitted at {c.value:.3g}, the end of its range [{c.range[0]:g}, {c.range[1]:g}]: the "
-               f"search ran out of range, as a knob soaking up mismatch does" for c in clearing if c.at_range_end]
+    reasons = [f"{c.effect} fitted at {c.value:.3g}, the end of the range searched [{c.range[0]:.3g}, {c.range[1]:.3g}]"
+               f"{_declared_note(c)}: the search ran out of range, as a knob soaking up mismatch does"
+               for c in clearing if c.at_range_end]
     reasons += [f"{c.effect} fitted at {c.value:.3g}, at its default {c.default:g}: it changes nothing, so its gain "
                 f"is the refit of the properties" for c in clearing if c.at_default and not c.at_range_end]
     reasons += [f"{c.effect} fitted at {c.value:.3g}, a value the null's data accept too (their held-out gain there "
@@ -415,8 +429,16 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
                 f"{best.effect} and {', '.join(slow)} are told apart by pushes at speeds spanning x{need:g} "
                 f"(the registry's separated_by_speeds); these recordings span x{result.speed_span():.2g} "
                 f"({min(result.speeds):.3g}-{max(result.speeds):.3g} m/s): push faster and slower"]
-        return best.effect, f"missing effect: {best.effect}", reasons
+        beyond = (f", fitted at {best.value:.3g}, beyond its declared range [{best.declared[0]:g}, {best.declared[1]:g}]"
+                  if best.beyond_declared else "")
+        return best.effect, f"missing effect: {best.effect}{beyond}", reasons
     return "none", "", reasons
+
+
+def _declared_note(c: Candidate) -> str:
+    """", declared [lo, hi]" where the range searched is wider than the registry's."""
+    low, high = c._declared()
+    return f" (declared [{low:g}, {high:g}])" if (low, high) != tuple(c.range) else ""
 
 
 def _why_not(c: Candidate) -> str:
@@ -519,6 +541,7 @@ def probe_from_dict(d: dict) -> Probe:
     candidates = [Candidate(**{**c, "interval": tuple(c["interval"]), "curve": [tuple(x) for x in c["curve"]],
                                "samples": np.asarray(c["samples"]),
                                "range": tuple(c.get("range", (float("nan"), float("nan")))),
+                               "declared": tuple(c.get("declared", (float("nan"), float("nan")))),
                                "reference": [(v, list(e)) for v, e in c.get("reference", [])],
                                "null_at_value_interval": tuple(c.get("null_at_value_interval", (float("nan"),) * 2)),
                                "loo_interval": tuple(c.get("loo_interval", (float("nan"),) * 2))})

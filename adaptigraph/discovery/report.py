@@ -204,6 +204,15 @@ def _loo(c) -> str:
         " (not shared)" if c.clears_null and not c.consistent else "")
 
 
+def _searched(c) -> str:
+    """The range a candidate's search covered, the registry's beside it where the search went beyond."""
+    low, high = c.declared if all(np.isfinite(c.declared)) else c.range
+    text = f"{c.range[0]:.3g} to {c.range[1]:.3g}" + (f" (declared {low:g} to {high:g})" if (low, high) != tuple(c.range) else "")
+    if c.at_range_end:
+        return text + " (fitted at its end)"
+    return text + (" (fitted beyond the declared range)" if c.beyond_declared else "")
+
+
 def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | None, notes: list[str]) -> Path:
     """The diagnosis for a person: the verdict, what is left unexplained, the ranking, what the data cannot
     tell apart, and each object's fitted properties with their units."""
@@ -216,11 +225,11 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
     body.extend(f"<p class=note>{html.escape(r)}</p>" for r in diagnosis.reasons)
     body += ["<h2>Ranking (gain beyond the null)</h2>",
              _table(["effect", "score", "gain", "5%", "95%", "null gain", "null 99%", "null's gain at the value",
-                     "leaving each object out", "fitted value", "default", "range", "clears null", "φ refitted"],
+                     "leaving each object out", "fitted value", "default", "range searched", "clears null", "φ refitted"],
                     [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold,
                       _at_value(c), _loo(c),
                       _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else ""),
-                      c.default, f"{c.range[0]:g} to {c.range[1]:g}" + (" (fitted at its end)" if c.at_range_end else ""),
+                      c.default, _searched(c),
                       c.clears_null, c.refitted] for c in probe.candidates],
                     [c.effect == answer for c in probe.candidates]),
              (f"<p class=note>Gain: share of the base replay error (mean Chamfer {_mm(probe.base_error):.2f} mm on "

@@ -199,6 +199,32 @@ def test_the_profile_search_finds_a_lopsided_minimum_on_the_far_side_of_the_grid
     assert best == pytest.approx(0.185, rel=0.05)
 
 
+def test_an_effects_search_reaches_beyond_its_declared_range_within_its_bounds():
+    """The searched range: 20% of the declared width beyond either end, clipped to the physical bounds;
+    the profile search follows a cost whose minimum lies beyond the declared end (a rig's friction of 1.4
+    that slides like 1.65 in the simulator) and stops there, not at 1.5."""
+    from adaptigraph.discovery.fit import PhysicsFit, searched_range
+    from registry import get_material
+
+    material = get_material("rope")
+    friction, damping, tilt = (material.effects[n] for n in ("table_friction", "damping", "table_tilt"))
+    assert searched_range(friction, 0.2) == pytest.approx((0.0, 1.79))  # 0.05 - 0.29 clipped to the bound 0
+    assert searched_range(damping, 0.2) == pytest.approx((0.0, 24.0))
+    assert searched_range(tilt, 0.2) == pytest.approx((-0.49, 0.49))
+    assert searched_range(friction.model_copy(update={"bounds": None}), 0.2) == pytest.approx((0.05, 1.5))
+    assert searched_range(friction, 0.0) == pytest.approx((0.05, 1.5))
+    values = np.unique(np.concatenate([np.linspace(*friction.range, 7), [friction.default]]))
+    cost = lambda v: abs(v - 1.65)
+    for extension, expected in ((0.2, 1.65), (0.0, 1.5)):
+        search = PhysicsFit.__new__(PhysicsFit)
+        search.material, search.props, search.say = material, [], lambda _msg: None
+        search.effect_extension = extension
+        search.local_fits = lambda start, name, vs, known=None: [LocalFit(cost(v), np.full(3, v), start) for v in vs]
+        best, _ = search.profile_search("table_friction", values, np.array([cost(v) for v in values]),
+                                        np.full((2, 1), 0.5), None)
+        assert best == pytest.approx(expected, abs=0.02)
+
+
 def test_a_rope_outline_is_its_shape_whichever_particles_sampled_it():
     """Chamfer between outlines compares shapes: 30 farthest-point samples of a 40-particle rope match its
     outline to a fraction of a millimetre (the particles themselves are mm apart), and a 2 mm shift shows.

@@ -29,9 +29,29 @@ def test_a_value_at_the_end_of_its_range_is_never_the_answer_and_the_reason_is_g
     friction = candidate("table_friction", 0.7, 0.01, 0.05, 1.5, clears=False)
     result = probe([damping, friction], {"damping": X, "table_friction": Y})
     found, verdict, reasons = _verdict(result, ["stiffness"])
-    assert found == "none" and "end of its range" in reasons[0] and "damping" in reasons[0]
+    assert found == "none" and "end of the range searched" in reasons[0] and "damping" in reasons[0]
     tilt = candidate("table_tilt", 0.2, 0.35, -0.35, 0.35)  # a second, inside its range, explaining more: the answer
     assert answer(probe([damping, tilt], {"damping": X, "table_tilt": Y}), ["stiffness"]) == "table_tilt"
+
+
+def test_a_value_beyond_the_declared_range_but_inside_the_searched_one_is_named_and_said_to_be_beyond():
+    """A rig's friction of 1.4 slides like 1.6 in the simulator: the search goes 20% of the range beyond its
+    declared end, and a value fitted there is the answer, with the verdict saying where it lies; one at the
+    end of the wider range searched is still the search running out."""
+    def friction(value):
+        return Candidate("table_friction", value, 0.5, 0.4, (0.3, 0.5), null_gain=0.0, null_threshold=0.05,
+                         range=(0.0, 1.79), declared=(0.05, 1.5))
+    beyond = friction(1.62)
+    assert beyond.beyond_declared and not beyond.at_range_end
+    found, verdict, _ = _verdict(probe([beyond], {"table_friction": X}), ["stiffness"])
+    assert found == "table_friction" and "beyond its declared range [0.05, 1.5]" in verdict
+    inside = friction(1.2)
+    assert not inside.beyond_declared and _verdict(probe([inside], {"table_friction": X}), ["stiffness"])[1] == \
+        "missing effect: table_friction"
+    end = friction(1.78)  # within 2% of the declared width (0.029) of the searched end
+    found, _, reasons = _verdict(probe([end], {"table_friction": X}), ["stiffness"])
+    assert end.at_range_end and found == "none" and "[0, 1.79] (declared [0.05, 1.5])" in reasons[0]
+    assert probe_from_dict(probe_to_dict(probe([beyond], {"table_friction": X}))).candidates[0].declared == (0.05, 1.5)
 
 
 def test_a_value_at_its_default_is_never_the_answer_its_gain_is_the_properties_refit():
