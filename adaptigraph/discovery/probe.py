@@ -336,7 +336,8 @@ def _reference(fit: PhysicsFit, name: str, values: np.ndarray, phi: np.ndarray, 
 
 def null_gain_at(null: Probe, reference: list, value: float, draws: np.ndarray) -> tuple[float, np.ndarray]:
     """The null's held-out gain (share of its base error removed) at `value` of an effect, its errors
-    interpolated per push between the values it tried (`reference`), and the same on each resample of its
+    interpolated per push between the values it tried (`reference`; beyond them the nearest one's, a
+    bound in the null's favour: a value further from the null's best only raises its error), and the same on each resample of its
     held-out pushes (`draws`: [resamples, held-out pushes] indices)."""
     tried = np.array([v for v, _ in reference])
     errors = np.array([e for _, e in reference])  # [values, held-out pushes]
