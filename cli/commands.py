@@ -366,7 +366,7 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
         print(f"  {row['effect']:15s} score {row['score']:+.3f}  interval [{row['interval'][0]:+.3f}, "
               f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
               f"{'  (at the end of the range searched)' if row['at_range_end'] else ''}"
-              f"{'  (beyond its declared range)' if row.get('beyond_declared') and not row['at_range_end'] else ''}"
+              f"{'  (beyond its declared range)' if row['beyond_declared'] and not row['at_range_end'] else ''}"
               f"{'  (clears the null)' if row['clears_null'] else ''}"
               f"{'  (not carried over from object to object)' if row['clears_null'] and not row['consistent'] else ''}",
               file=sys.stderr)

@@ -72,12 +72,14 @@ class Candidate:
     loo_interval: tuple[float, float] = (float("nan"), float("nan"))  # its bootstrap 5-95% over fit pushes
     loo_values: list = field(default_factory=list)  # per object the value the others fitted, registry units
 
-    def _declared(self) -> tuple[float, float]:
+    @property
+    def declared_range(self) -> tuple[float, float]:
+        """The registry's range (the one searched, for files written before searches went beyond it)."""
         return self.declared if all(np.isfinite(self.declared)) else self.range
 
     def _near(self, *points: float) -> bool:
         """The fitted value within `RANGE_END` of the declared range's width from any of `points`."""
-        low, high = self._declared()
+        low, high = self.declared_range
         if not (np.isfinite(low) and np.isfinite(high)) or high <= low:
             return False
         return bool(min(abs(self.value - x) for x in points) <= RANGE_END * (high - low))
@@ -90,7 +92,7 @@ class Candidate:
     @property
     def beyond_declared(self) -> bool:
         """Fitted outside the registry's range (inside the wider range searched)."""
-        low, high = self._declared()
+        low, high = self.declared_range
         return bool(self.value < low or self.value > high)
 
     @property
@@ -127,7 +129,8 @@ class Candidate:
                 "value": self.value, "default": self.default, "null_gain": self.null_gain,
                 "null_threshold": self.null_threshold, "clears_null": self.clears_null,
                 "curve": [list(c) for c in self.curve], "refitted": self.refitted, "range": list(self.range),
-                "declared": list(self._declared()), "beyond_declared": self.beyond_declared, "at_range_end": self.at_range_end, "at_default": self.at_default,
+                "declared": list(self.declared_range), "beyond_declared": self.beyond_declared,
+                "at_range_end": self.at_range_end, "at_default": self.at_default,
                 "null_at_value": self.null_at_value, "null_at_value_interval": list(self.null_at_value_interval),
                 "shared": self.shared, "loo_gain": self.loo_gain, "loo_interval": list(self.loo_interval),
                 "loo_values": list(self.loo_values), "consistent": self.consistent}
@@ -430,7 +433,8 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
                 f"{best.effect} and {', '.join(slow)} are told apart by pushes at speeds spanning x{need:g} "
                 f"(the registry's separated_by_speeds); these recordings span x{result.speed_span():.2g} "
                 f"({min(result.speeds):.3g}-{max(result.speeds):.3g} m/s): push faster and slower"]
-        beyond = (f", fitted at {best.value:.3g}, beyond its declared range [{best.declared[0]:g}, {best.declared[1]:g}]"
+        beyond = (f", fitted at {best.value:.3g}, beyond its declared range [{best.declared_range[0]:g}, "
+                  f"{best.declared_range[1]:g}]"
                   if best.beyond_declared else "")
         return best.effect, f"missing effect: {best.effect}{beyond}", reasons
     return "none", "", reasons
@@ -438,7 +442,7 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
 
 def _declared_note(c: Candidate) -> str:
     """", declared [lo, hi]" where the range searched is wider than the registry's."""
-    low, high = c._declared()
+    low, high = c.declared_range
     return f" (declared [{low:g}, {high:g}])" if (low, high) != tuple(c.range) else ""
 
 

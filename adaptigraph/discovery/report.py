@@ -206,7 +206,7 @@ def _loo(c) -> str:
 
 def _searched(c) -> str:
     """The range a candidate's search covered, the registry's beside it where the search went beyond."""
-    low, high = c.declared if all(np.isfinite(c.declared)) else c.range
+    low, high = c.declared_range
     text = f"{c.range[0]:.3g} to {c.range[1]:.3g}" + (f" (declared {low:g} to {high:g})" if (low, high) != tuple(c.range) else "")
     if c.at_range_end:
         return text + " (fitted at its end)"
