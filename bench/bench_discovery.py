@@ -102,6 +102,8 @@ def main() -> None:
                                              "each object's pushes cycle through them")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", help="comma-separated cases to run: effect names, 'control', 'unlisted' (default: all)")
+    parser.add_argument("--amplitudes", help="comma-separated amplitudes of the hidden-effect cases kept among those "
+                                             "--only chose: large, small, 'other side' (default: all)")
     parser.add_argument("--simulator", help="record the measurements with this engine (e.g. pymunk_rope: model "
                                              "mismatch); the probe replays in the material's own")
     parser.add_argument("--frame-rate", type=float, metavar="HZ",
@@ -156,6 +158,12 @@ def main() -> None:
     if args.only:
         keep = {x.strip() for x in args.only.split(",")}
         chosen = [(k, c) for k, c in chosen if c[0] in keep or c[1] in keep]
+    if args.amplitudes:
+        amps = {x.strip() for x in args.amplitudes.split(",")}
+        unknown = amps - {"large", "small", "other side"}
+        if unknown:
+            parser.error(f"--amplitudes: {', '.join(sorted(unknown))} is not large, small or 'other side'")
+        chosen = [(k, c) for k, c in chosen if c[1] in amps or c[1] in ("control", "unlisted")]
     chosen = [(k, c) for k, c in chosen if c[1] != "control" or c[3] >= args.first_control]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
