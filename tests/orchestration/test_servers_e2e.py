@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -28,11 +29,21 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def http(method: str, url: str, body: dict | None = None):
+RETRIED = (429, 502, 503)  # what Prefect's own client retries: a SQLite server under load answers 503 (database
+# locked) for a request it did not carry out
+
+
+def http(method: str, url: str, body: dict | None = None, attempts: int = 5):
     data = None if body is None else json.dumps(body).encode()
-    request = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
-    with urllib.request.urlopen(request, timeout=30) as response:
-        return json.loads(response.read() or b"null")
+    for attempt in range(attempts):
+        request = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(request, timeout=30) as response:
+                return json.loads(response.read() or b"null")
+        except urllib.error.HTTPError as error:
+            if error.code not in RETRIED or attempt == attempts - 1:
+                raise
+            time.sleep(2.0 ** attempt)
 
 
 def wait_for(url: str, process: subprocess.Popen, what: str, timeout: float = 120.0) -> None:
