@@ -165,13 +165,18 @@ def main() -> None:
             parser.error(f"--amplitudes: {', '.join(sorted(unknown))} is not large, small or 'other side'")
         chosen = [(k, c) for k, c in chosen if c[1] in amps or c[1] in ("control", "unlisted")]
     chosen = [(k, c) for k, c in chosen if c[1] != "control" or c[3] >= args.first_control]
-    rows = []
+    rows, unrecorded = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for n, (k, (truth, amp, value, seed)) in enumerate(chosen):
             effects = {truth: value} if value is not None else {}
             path = Path(tmp) / f"case{k}.h5"
-            write_measurements(source, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
-                               workers=args.workers, tool_speed=speeds, progress=False)
+            try:
+                write_measurements(source, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
+                                   workers=args.workers, tool_speed=speeds, progress=False)
+            except RuntimeError as error:  # the source could not record it (a rope slid off a tilted table)
+                unrecorded.append(f"{truth} {amp} {'' if value is None else f'{value:.3g}'} seed {seed}: {error}")
+                print(f"[{n + 1}/{len(chosen)}] {unrecorded[-1]} (not recorded; left out of every figure)", file=sys.stderr)
+                continue
             with EpisodeReader(path) as reader:
                 episodes = sensor(list(reader), args.seed_base + 37 * k + seed)
             if amp == "unlisted":
@@ -188,7 +193,8 @@ def main() -> None:
                          if args.out else None})
             if args.out:  # after every case: a stopped run keeps what it measured
                 with atomic_path(Path(args.out)) as tmp_out:
-                    tmp_out.write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1, default=float))
+                    tmp_out.write_text(json.dumps({"args": vars(args), "rows": rows, "unrecorded": unrecorded}, indent=1,
+                                                     default=float))
             for reason in result.reasons:
                 print(f"    {reason}", file=sys.stderr)
             best = result.probe.candidates[0]
@@ -206,6 +212,8 @@ def main() -> None:
           f"{' (the tuning base)' if args.seed_base == TUNING_BASE else ''}; "
           f"{args.episodes} objects x {args.pushes} pushes per file, {args.seeds} seeds, {args.controls} controls, tool speed "
           f"{material.interaction.tool_speed} m/s; {time.perf_counter() - started:.0f} s in all")
+    for line in unrecorded:
+        print(f"not recorded by the source, left out: {line}")
     print("\nconfusion (rows: hidden effect and amplitude; columns: answer)")
     print(f"{'':28s}" + "".join(f"{n[:12]:>13s}" for n in [*names, "none"]))
     for (truth, amp), group in _groups(rows).items():
