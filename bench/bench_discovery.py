@@ -58,6 +58,7 @@ from registry import Profile, get_material
 from sim.dataset import simulate_episodes
 
 TUNING_BASE = 5000  # the seed base the probe's settings were chosen on
+AMPLITUDES = ("large", "small", "other side")  # the hidden-effect cases' amplitudes, in the order reported
 NULL_OFFSET = 995_003  # the shared null is data seed SEED_BASE + NULL_OFFSET (1 000 003 at the tuning base)
 UNLISTED = {  # mismatch on no effect list: the right answer is "none"
     "sensor noise 2 mm": lambda episodes, seed: with_noise(episodes, 0.002, seed),
@@ -160,7 +161,7 @@ def main() -> None:
         chosen = [(k, c) for k, c in chosen if c[0] in keep or c[1] in keep]
     if args.amplitudes:
         amps = {x.strip() for x in args.amplitudes.split(",")}
-        unknown = amps - {"large", "small", "other side"}
+        unknown = amps - set(AMPLITUDES)
         if unknown:
             parser.error(f"--amplitudes: {', '.join(sorted(unknown))} is not large, small or 'other side'")
         chosen = [(k, c) for k, c in chosen if c[1] in amps or c[1] in ("control", "unlisted")]
@@ -193,8 +194,8 @@ def main() -> None:
                          if args.out else None})
             if args.out:  # after every case: a stopped run keeps what it measured
                 with atomic_path(Path(args.out)) as tmp_out:
-                    tmp_out.write_text(json.dumps({"args": vars(args), "rows": rows, "unrecorded": unrecorded}, indent=1,
-                                                     default=float))
+                    tmp_out.write_text(json.dumps({"args": vars(args), "rows": rows, "unrecorded": unrecorded},
+                                                  indent=1, default=float))
             for reason in result.reasons:
                 print(f"    {reason}", file=sys.stderr)
             best = result.probe.candidates[0]
@@ -222,7 +223,7 @@ def main() -> None:
     absorbed = {n: e.absorbed_by for n, e in material.effects.items() if e.absorbed_by}
     print("\nper amplitude: top-1 (answer right), top-2 (truth ranked in the first two), value within 25%; over the "
           "effects some interaction can find" + (f" (not {', '.join(absorbed)}: see below)" if absorbed else ""))
-    for amp in ("large", "small", "other side"):
+    for amp in AMPLITUDES:
         group = [r for r in rows if r["amplitude"] == amp and r["truth"] not in absorbed]
         if not group:
             continue

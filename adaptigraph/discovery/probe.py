@@ -90,6 +90,11 @@ class Candidate:
         return self._near(*self.range)
 
     @property
+    def searched_wider(self) -> bool:
+        """The range searched is wider than the registry's (the search went beyond the declared range)."""
+        return tuple(self.declared_range) != tuple(self.range)
+
+    @property
     def beyond_declared(self) -> bool:
         """Fitted outside the registry's range (inside the wider range searched)."""
         low, high = self.declared_range
@@ -443,7 +448,7 @@ def _verdict(result: Probe, properties=(), declared_absorbed=(), speed_needs=Non
 def _declared_note(c: Candidate) -> str:
     """", declared [lo, hi]" where the range searched is wider than the registry's."""
     low, high = c.declared_range
-    return f" (declared [{low:g}, {high:g}])" if (low, high) != tuple(c.range) else ""
+    return f" (declared [{low:g}, {high:g}])" if c.searched_wider else ""
 
 
 def _why_not(c: Candidate) -> str:

@@ -207,7 +207,7 @@ def _loo(c) -> str:
 def _searched(c) -> str:
     """The range a candidate's search covered, the registry's beside it where the search went beyond."""
     low, high = c.declared_range
-    text = f"{c.range[0]:.3g} to {c.range[1]:.3g}" + (f" (declared {low:g} to {high:g})" if (low, high) != tuple(c.range) else "")
+    text = f"{c.range[0]:.3g} to {c.range[1]:.3g}" + (f" (declared {low:g} to {high:g})" if c.searched_wider else "")
     if c.at_range_end:
         return text + " (fitted at its end)"
     return text + (" (fitted beyond the declared range)" if c.beyond_declared else "")
