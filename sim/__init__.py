@@ -31,9 +31,10 @@ def _resolve(table: dict[str, str], kind: str, name: str):
 
 
 @functools.lru_cache(maxsize=4)
-def _scene_for(material_json: str):
+def _scene_for(material_json: str, lanes: int):
     material = Material.model_validate_json(material_json)
-    scene = _resolve(SCENES, "simulator", material.simulator)(material)
+    cls = _resolve(SCENES, "simulator", material.simulator)
+    scene = cls(material, lanes=lanes) if lanes > 1 else cls(material)
     unknown = (set(material.properties) | set(material.effects)) - set(scene.parameters)
     if unknown:
         raise RegistryError(
@@ -42,9 +43,17 @@ def _scene_for(material_json: str):
     return scene
 
 
-def build_scene(material: Material):
-    """The scene for `material`, built once per process (taichi fields are allocated once)."""
-    return _scene_for(material.model_dump_json())
+def scene_class(material: Material):
+    """The class of `material`'s scene, without building one (nothing simulated, no taichi started)."""
+    return _resolve(SCENES, "simulator", material.simulator)
+
+
+def build_scene(material: Material, lanes: int = 1):
+    """The scene for `material`, built once per process (taichi fields are allocated once); `lanes` > 1:
+    one that simulates that many objects side by side (a `sim.scene.Laned` scene's `LANES`)."""
+    if lanes > 1 and not hasattr(scene_class(material), "advance_lanes"):
+        raise ValueError(f"simulator {material.simulator!r} simulates one object at a time, not {lanes} side by side")
+    return _scene_for(material.model_dump_json(), lanes)
 
 
 def outline(material: Material, points, ordered: bool = False):

@@ -7,6 +7,7 @@ the simulated object is read back at the recorded times.
 
 from __future__ import annotations
 
+import functools
 from typing import Self
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from adaptigraph.episodes import Push
 from adaptigraph.episodes.tools import STEADY, STRAIGHT, straightness, tool_pose
 from registry import Material
-from sim import build_scene
+from sim import build_scene, scene_class
 
 
 class UnsupportedPush(ValueError):
@@ -48,6 +49,10 @@ def tool_motion(push: Push, where: str = "a push") -> tuple[np.ndarray, np.ndarr
     return centre[0], centre[-1], speed
 
 
+def _frames(push: Push, frames: np.ndarray | None) -> np.ndarray:
+    return np.asarray([len(push.time) - 1] if frames is None else frames, np.int64)
+
+
 def replay(material: Material, push: Push, params: dict[str, float], frames: np.ndarray | None = None,
            tool_radius: float | None = None) -> np.ndarray:
     """Simulated object particles at the recorded `frames` (default: the last one).
@@ -55,7 +60,7 @@ def replay(material: Material, push: Push, params: dict[str, float], frames: np.
     Returns:
         [len(frames), N_sim, 3] m, N_sim = the material's simulated particle count.
     """
-    frames = np.asarray([len(push.time) - 1] if frames is None else frames, np.int64)
+    frames = _frames(push, frames)
     scene = build_scene(material)
     scene.place(push.object[0], params)
     start, end, speed = tool_motion(push)
@@ -71,24 +76,69 @@ def replay(material: Material, push: Push, params: dict[str, float], frames: np.
     return np.asarray(out)
 
 
-def _replay_job(job: tuple[str, list | None, Push, dict[str, float], float | None, np.ndarray | None]):
-    material_json, references, push, params, tool_radius, frames = job
-    material = Material.model_validate_json(material_json)
-    states = replay(material, push, params, frames, tool_radius)
-    if references is None:
-        return states
-    from adaptigraph.metrics import shape_distance
-    from sim import outline
+def replay_side_by_side(material: Material, jobs: list[tuple[Push, dict[str, float], float | None, np.ndarray | None]]
+                        ) -> list[np.ndarray]:
+    """`replay` of each (push, parameters, tool radius, frames), the jobs in the lanes of one scene
+    (`sim.scene.Laned`, at most its `LANES`): the same arrays, in less time."""
+    lanes = scene_class(material).LANES
+    if len(jobs) > lanes:
+        raise ValueError(f"{len(jobs)} replays for {lanes} lanes")
+    scene = build_scene(material, lanes=lanes)
+    frames = [_frames(push, f) for push, _, _, f in jobs]
+    for lane, (push, params, tool_radius, _) in enumerate(jobs):
+        scene.place(push.object[0], params, lane=lane)
+        start, end, speed = tool_motion(push)
+        scene.start_push(start, end, speed or None, tool_radius, lane=lane)
+    out, now = [[] for _ in jobs], [0.0] * len(jobs)
+    for k in range(max(len(f) for f in frames)):
+        durations = [0.0] * lanes
+        for lane, (push, *_) in enumerate(jobs):
+            if k < len(frames[lane]) and (t := float(push.time[frames[lane][k]])) > now[lane]:
+                durations[lane], now[lane] = t - now[lane], t
+        scene.advance_lanes(durations)
+        now_all = scene.lane_positions()
+        for lane in range(len(jobs)):
+            if k < len(frames[lane]):
+                out[lane].append(now_all[lane])
+    for lane in range(len(jobs)):
+        scene.end_push(lane=lane)
+    return [np.asarray(o) for o in out]
 
-    return states, float(np.mean([shape_distance(outline(material, state, ordered=True), ref)
-                                  for state, ref in zip(states, references)]))
+
+def _replay_group(group: tuple[str, list[tuple[list | None, Push, dict[str, float], float | None, np.ndarray | None]]]):
+    """Replays of one group of jobs (side by side where the scene can), each with its error when it has
+    references."""
+    material_json, jobs = group
+    material = _material(material_json)
+    plain = [job[1:] for job in jobs]
+    if hasattr(scene_class(material), "advance_lanes"):
+        states = replay_side_by_side(material, plain)
+    else:
+        states = [replay(material, push, params, frames, radius) for push, params, radius, frames in plain]
+    out = []
+    for (references, *_), state in zip(jobs, states):
+        if references is None:
+            out.append(state)
+            continue
+        from adaptigraph.metrics import shape_distance
+        from sim import outline
+
+        out.append((state, float(np.mean([shape_distance(outline(material, s, ordered=True), ref)
+                                          for s, ref in zip(state, references)]))))
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _material(material_json: str) -> Material:
+    return Material.model_validate_json(material_json)
 
 
 class Replays:
     """Many replays of (push, parameters, tool radius, frames), in order, optionally in worker processes.
 
     Use as a context manager: with workers > 1 one pool of spawned processes (one taichi program each)
-    serves every `run`; results do not depend on the number of workers.
+    serves every `run`. A scene that simulates objects side by side (`sim.scene.Laned`) gets the jobs in
+    groups of close cost. Results depend on neither the workers nor the groups.
     """
 
     def __init__(self, material: Material, workers: int = 1):
@@ -115,9 +165,28 @@ class Replays:
         recorded outlines at its frames), (that, the mean over the frames of the Chamfer between its
         `sim.outline` and them, m), computed in the workers too."""
         references = references if references is not None else [None] * len(jobs)
-        payload = [(self.material_json, ref, *job) for job, ref in zip(jobs, references)]
+        cls = scene_class(_material(self.material_json))
+        lanes = cls.LANES if hasattr(cls, "advance_lanes") else 1
+        # no more lanes than keep every worker busy: two jobs side by side on each of two workers beat four
+        # side by side on one
+        lanes = max(1, min(lanes, -(-len(jobs) // max(1, self.workers))))
+        order = list(range(len(jobs)))
+        if lanes > 1:
+            # longest first: a group takes as long as its longest job, so jobs of close cost share a group;
+            # handed out in this order, the groups also leave no worker idle long at the end of a batch
+            cost = [cls.lane_key(params) * float(push.time[_frames(push, frames)[-1]])
+                    for push, params, _, frames in jobs]
+            order.sort(key=lambda i: -cost[i])
+        groups = [order[i:i + lanes] for i in range(0, len(order), lanes)]
+        payload = [(self.material_json, [(references[i], *jobs[i]) for i in group]) for group in groups]
         if self.pool is None or len(payload) < 2:
-            return [_replay_job(j) for j in payload]
-        # one job at a time: a stiff rope's replay takes ten times a soft one's, and chunks of them left a
-        # worker idle at the end of a batch (a search waits for every batch)
-        return self.pool.map(_replay_job, payload, chunksize=1)
+            results = [_replay_group(p) for p in payload]
+        else:
+            # one group at a time: a stiff rope's replay takes ten times a soft one's, and chunks of them left a
+            # worker idle at the end of a batch (a search waits for every batch)
+            results = self.pool.map(_replay_group, payload, chunksize=1)
+        out = [None] * len(jobs)
+        for group, result in zip(groups, results):
+            for i, r in zip(group, result):
+                out[i] = r
+        return out

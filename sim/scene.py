@@ -8,6 +8,7 @@ in the table frame (z up, the table at z = 0); times in seconds.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -75,5 +76,25 @@ class Checked(Protocol):
         """Why `frames` ([T, N, 3] m, one push) cannot be this object, in one line; None when they can."""
 
 
+@runtime_checkable
+class Laned(Protocol):
+    """Optional: several objects simulated side by side, for throughput (replays fill `LANES` of them,
+    `sim.replay`). Built with `cls(material, lanes=L)`, every member above takes `lane` (0 by default)
+    and drives that object alone; a lane's results are those of the same calls on a scene of one lane."""
+
+    LANES: ClassVar[int]  # the lanes a replay fills
+
+    def advance_lanes(self, durations: Sequence[float]) -> None:
+        """Each lane `durations[lane]` s further (0: left as it is), all in one pass."""
+
+    def lane_positions(self) -> np.ndarray:
+        """[lanes, N, 3] every lane's `positions`, read at once."""
+
+    @staticmethod
+    def lane_key(params: dict[str, float]) -> float:
+        """How fast simulated time costs with `params`, up to a common factor: work with close keys (times
+        the time simulated) is put side by side, so that no lane waits long for the others."""
+
+
 REQUIRED = ("reset", "positions", "start_push", "advance", "end_push", "tool_particles")
-OPTIONAL = {"place": Replayable, "outline": Outlined, "check": Checked}
+OPTIONAL = {"place": Replayable, "outline": Outlined, "check": Checked, "advance_lanes": Laned}

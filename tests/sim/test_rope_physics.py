@@ -117,3 +117,37 @@ def test_a_finely_discretized_rope_lies_still_and_its_folds_still_collide(sim):
     far = np.abs(np.subtract.outer(np.arange(n), np.arange(n))) >= arc + 4  # the arms' particles, not the bend's
     gaps = np.linalg.norm(moved[:, None] - moved[None], axis=2)[far]
     assert gaps.min() > 2 * radius * 0.95
+
+
+def test_ropes_side_by_side_are_the_same_bits_as_one_at_a_time(sim):
+    """Lanes of one simulator, each with its own parameters, time step, stick (one lowered onto its rope)
+    and durations (one lane left standing for a while), end exactly where the one-rope simulator puts
+    each rope; a lane of another particle count is refused."""
+    lanes = RopeSimulator(max_particles=64, lanes=3)
+    n = 40
+    ropes = [(straight(n, 0.27), params(stiffness=3e-4, damping=1.0), ([0.1, -0.05], [0.1, 0.05])),
+             (straight(n, 0.27), params(stiffness=2e-3, table_tilt=0.1), ([0.1, 0.002], [0.1, 0.08])),  # lowered on it
+             (straight(n, 0.27, axis=1), params(stiffness=1e-3, table_friction=0.9), ([-0.05, 0.12], [0.05, 0.12]))]
+    durations = [(0.13, 0.21, 0.3), (0.2, 0.0, 0.4), (0.05, 0.3, 0.1)]  # per rope: one advance after another
+
+    expected = []
+    for (x, p, (a, b)), steps in zip(ropes, durations):
+        sim.reset(x, RADIUS, p)
+        sim.set_tool(np.array(a), np.array(b), 0.1, 0.01)
+        frames = []
+        for d in steps:
+            if d:
+                sim.advance(d)
+            frames.append(sim.positions())
+        expected.append(frames)
+
+    for q, (x, p, (a, b)) in enumerate(ropes):
+        lanes.reset(x, RADIUS, p, lane=q)
+        lanes.set_tool(np.array(a), np.array(b), 0.1, 0.01, lane=q)
+    for k in range(3):
+        lanes.advance_lanes([steps[k] for steps in durations])
+        for q in range(3):
+            assert np.array_equal(lanes.positions(q), expected[q][k]), (q, k)
+    assert np.abs(expected[1][-1] - ropes[1][0]).max() > 0.01  # the pushes moved the ropes
+    with pytest.raises(ValueError, match="one particle count"):
+        lanes.reset(straight(30, 0.2), RADIUS, params(), lane=1)

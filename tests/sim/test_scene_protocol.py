@@ -6,7 +6,7 @@ import inspect
 import pytest
 
 import sim
-from sim.scene import OPTIONAL, REQUIRED, Scene
+from sim.scene import OPTIONAL, REQUIRED, Laned, Scene
 
 
 def _parameters(function) -> list[str]:
@@ -17,13 +17,21 @@ def _parameters(function) -> list[str]:
 def test_every_registered_scene_has_the_protocols_members_with_its_parameters(name):
     cls = sim._resolve(sim.SCENES, "simulator", name)  # the class: building it would start its engine
     assert isinstance(cls.parameters, frozenset) and cls.parameters, name
+    laned = hasattr(cls, "advance_lanes")  # several objects side by side: every per-object member takes `lane`
     assert _parameters(cls.__init__)[:1] == ["material"], name
+    assert ("lanes" in _parameters(cls.__init__)) == laned, name
+    lane = ["lane"] if laned else []
     for member in REQUIRED:
         assert callable(getattr(cls, member, None)), f"{name} lacks {member}"
-        assert _parameters(getattr(cls, member)) == _parameters(getattr(Scene, member)), (name, member)
+        assert _parameters(getattr(cls, member)) == _parameters(getattr(Scene, member)) + lane, (name, member)
     for member, protocol in OPTIONAL.items():
         if hasattr(cls, member):
-            assert _parameters(getattr(cls, member)) == _parameters(getattr(protocol, member)), (name, member)
+            extra = lane if member == "place" else []
+            assert _parameters(getattr(cls, member)) == _parameters(getattr(protocol, member)) + extra, (name, member)
+    if laned:
+        assert isinstance(cls.LANES, int) and cls.LANES > 1, name
+        assert _parameters(cls.lane_key) == _parameters(Laned.lane_key), name
+        assert _parameters(cls.lane_positions) == _parameters(Laned.lane_positions), name
 
 
 def test_the_protocol_names_what_the_callers_call():
@@ -37,7 +45,7 @@ def test_the_protocol_names_what_the_callers_call():
         for node in ast.walk(ast.parse((root / path).read_text())):
             if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "scene":
                 called.add(node.attr)
-    assert called == set(REQUIRED) | {"place"}, called
+    assert called == set(REQUIRED) | {"place", "advance_lanes", "lane_positions"}, called
 
 
 def test_a_class_missing_a_member_is_not_a_scene():
