@@ -5,8 +5,8 @@ Physical parameters live in taichi fields, so a new episode's values never recom
 
 A simulator holds `lanes` ropes that are stepped side by side in one serial loop, each with its own
 parameters, time step and tool: their independent constraint chains fill the CPU's pipeline that one
-rope's Gauss-Seidel chain leaves idle (4 lanes: about 4.0 us a rope-substep against 7.4 for one rope,
-measured at 40 particles). A lane's arithmetic is the one-rope simulator's, in the same order: the same bits.
+rope's Gauss-Seidel chain leaves idle (4 lanes: 3.8 us of CPU a rope-substep against 7.4 for one rope,
+at 40 particles; bench/bench_replay.py). A lane's arithmetic is the one-rope simulator's, in the same order: the same bits.
 """
 
 

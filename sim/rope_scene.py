@@ -42,7 +42,7 @@ class RopeScene:
     `lanes` ropes side by side (`sim.scene.Laned`: every member takes the lane, 0 by default)."""
 
     parameters = RopeSimulator.parameters
-    LANES = 4  # ropes a replay runs side by side: 1.8x the throughput of one (2 lanes 1.4x, 8 lanes 1.9x; measured)
+    LANES = 4  # ropes a replay runs side by side: 2.0x one rope's throughput (2 lanes 1.5x, 8 lanes 2.1x; bench_replay)
 
     def __init__(self, material: Material, lanes: int = 1):
         self.material, self.lanes = material, lanes
