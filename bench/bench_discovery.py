@@ -133,11 +133,15 @@ def main() -> None:
     null_kind = args.null or ("control" if mismatched else "simulated")
     config = ProbeConfig(workers=args.workers)
     started = time.perf_counter()
-    def simulated_null(seed: int):
+    def null_recording(seed: int):
         recorder = source if null_kind == "control" else material
         episodes = list(simulate_episodes(recorder, Profile(episodes=args.null_objects, pushes=args.pushes), seed,
                                           args.workers))
-        return probe(material, sensor(episodes, seed) if null_kind == "control" else episodes, config, reference=True)
+        return sensor(episodes, seed) if null_kind == "control" else episodes
+
+    def simulated_null(seed: int, episodes=None):
+        episodes = null_recording(seed) if episodes is None else episodes
+        return probe(material, episodes, config, reference=True)
 
     recording = (f"{source.simulator}, {source.particles.simulated} particles, {source.interaction.frame_rate:g} Hz, "
                  f"{args.noise:g} mm sensor noise")
@@ -174,7 +178,11 @@ def main() -> None:
             try:
                 write_measurements(source, effects, args.episodes, args.pushes, args.seed_base + 37 * k + seed, path,
                                    workers=args.workers, tool_speed=speeds, progress=False)
-            except RuntimeError as error:  # the source could not record it (a rope slid off a tilted table)
+                # a control's own null is recorded by the same source: it too may fail
+                null_seed = args.seed_base + NULL_OFFSET + 1 + seed
+                own_null = null_recording(null_seed) if amp == "control" else None
+            except RuntimeError as error:  # the source could not record it (a rope slid off a tilted table or
+                # out of the workspace)
                 unrecorded.append(f"{truth} {amp} {'' if value is None else f'{value:.3g}'} seed {seed}: {error}")
                 print(f"[{n + 1}/{len(chosen)}] {unrecorded[-1]} (not recorded; left out of every figure)", file=sys.stderr)
                 continue
@@ -182,7 +190,7 @@ def main() -> None:
                 episodes = sensor(list(reader), args.seed_base + 37 * k + seed)
             if amp == "unlisted":
                 episodes = UNLISTED[truth.removeprefix("unlisted: ")](episodes, seed)
-            against = simulated_null(args.seed_base + NULL_OFFSET + 1 + seed) if amp == "control" else shared_null()
+            against = simulated_null(null_seed, own_null) if amp == "control" else shared_null()
             result = diagnose(material, episodes, against, config)
             ranked = [c.effect for c in result.probe.candidates]
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
