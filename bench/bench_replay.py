@@ -6,7 +6,7 @@ Part 1: CPU time per rope-substep of the taichi rope (40 particles, pushed by th
 and 8 ropes stepped side by side in one simulator (best of 5 runs of 0.5 s of simulated time).
 Part 2: `--replays` recorded pushes (the project's simulator, data seed 0, soft and stiff ropes),
 replayed with their true parameters one at a time (`sim.replay.replay`) and in the lanes of one scene
-(`sim.replay.replay_side_by_side`): CPU time of each, and whether the states are the same bits.
+(`sim.replay.Replays` in this process): CPU time of each, and whether the states are the same bits.
 One process, one thread; CPU time, so other work on the machine changes it little.
 """
 
@@ -55,8 +55,8 @@ def replays(count: int) -> tuple[float, float, bool]:
     from adaptigraph.discovery.replay_errors import check_frames
     from adaptigraph.episodes import EpisodeReader
     from registry import get_material
-    from sim import scene_class
-    from sim.replay import replay, replay_side_by_side
+    from sim import scene_lanes
+    from sim.replay import Replays, replay
 
     rope = get_material("rope")
     with tempfile.TemporaryDirectory() as folder:
@@ -73,20 +73,16 @@ def replays(count: int) -> tuple[float, float, bool]:
             jobs.append((push, params, episode.tool_radius, check_frames(push)))
     jobs = jobs[:count]
     replay(rope, *jobs[0][:2], jobs[0][3], jobs[0][2])  # compiled
-    replay_side_by_side(rope, jobs[:scene_class(rope).LANES])  # compiled: every lane taking substeps, and some
-    start = time.process_time()
-    one = [replay(rope, push, params, frames, radius) for push, params, radius, frames in jobs]
-    alone = time.process_time() - start
-    lanes = scene_class(rope).LANES
-    key = [scene_class(rope).lane_key(p) * float(push.time[f[-1]]) for push, p, _, f in jobs]
-    order = sorted(range(len(jobs)), key=lambda i: -key[i])
-    start = time.process_time()
-    side = {}
-    for k in range(0, len(order), lanes):
-        group = order[k:k + lanes]
-        side.update(zip(group, replay_side_by_side(rope, [jobs[i] for i in group])))
-    together = time.process_time() - start
-    return alone, together, all(np.array_equal(one[i], side[i]) for i in range(len(jobs)))
+    with Replays(rope) as pool:  # in this process, in groups of the scene's lanes
+        pool.run(jobs[:scene_lanes(rope)])  # compiled: every lane taking substeps, and some
+        start = time.process_time()
+        one = [replay(rope, push, params, frames, radius) for push, params, radius, frames in jobs]
+        alone = time.process_time() - start
+        start = time.process_time()
+        side = pool.run(jobs)
+        together = time.process_time() - start
+    same = all(np.array_equal(a, b) for a, b in zip(one, side))
+    return alone, together, same
 
 
 def main() -> None:

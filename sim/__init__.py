@@ -48,10 +48,17 @@ def scene_class(material: Material):
     return _resolve(SCENES, "simulator", material.simulator)
 
 
+def scene_lanes(material: Material) -> int:
+    """How many objects `material`'s scene simulates side by side for replays: a `sim.scene.Laned`
+    scene's `LANES`, else 1."""
+    cls = scene_class(material)
+    return cls.LANES if hasattr(cls, "advance_lanes") else 1
+
+
 def build_scene(material: Material, lanes: int = 1):
     """The scene for `material`, built once per process (taichi fields are allocated once); `lanes` > 1:
     one that simulates that many objects side by side (a `sim.scene.Laned` scene's `LANES`)."""
-    if lanes > 1 and not hasattr(scene_class(material), "advance_lanes"):
+    if lanes > 1 and scene_lanes(material) == 1:
         raise ValueError(f"simulator {material.simulator!r} simulates one object at a time, not {lanes} side by side")
     return _scene_for(material.model_dump_json(), lanes)
 

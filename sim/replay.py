@@ -15,7 +15,7 @@ import numpy as np
 from adaptigraph.episodes import Push
 from adaptigraph.episodes.tools import STEADY, STRAIGHT, straightness, tool_pose
 from registry import Material
-from sim import build_scene, scene_class
+from sim import build_scene, scene_class, scene_lanes
 
 
 class UnsupportedPush(ValueError):
@@ -80,7 +80,7 @@ def replay_side_by_side(material: Material, jobs: list[tuple[Push, dict[str, flo
                         ) -> list[np.ndarray]:
     """`replay` of each (push, parameters, tool radius, frames), the jobs in the lanes of one scene
     (`sim.scene.Laned`, at most its `LANES`): the same arrays, in less time."""
-    lanes = scene_class(material).LANES
+    lanes = scene_lanes(material)
     if len(jobs) > lanes:
         raise ValueError(f"{len(jobs)} replays for {lanes} lanes")
     scene = build_scene(material, lanes=lanes)
@@ -108,10 +108,13 @@ def replay_side_by_side(material: Material, jobs: list[tuple[Push, dict[str, flo
 def _replay_group(group: tuple[str, list[tuple[list | None, Push, dict[str, float], float | None, np.ndarray | None]]]):
     """Replays of one group of jobs (side by side where the scene can), each with its error when it has
     references."""
+    from adaptigraph.metrics import shape_distance
+    from sim import outline
+
     material_json, jobs = group
     material = _material(material_json)
     plain = [job[1:] for job in jobs]
-    if hasattr(scene_class(material), "advance_lanes"):
+    if scene_lanes(material) > 1:
         states = replay_side_by_side(material, plain)
     else:
         states = [replay(material, push, params, frames, radius) for push, params, radius, frames in plain]
@@ -120,9 +123,6 @@ def _replay_group(group: tuple[str, list[tuple[list | None, Push, dict[str, floa
         if references is None:
             out.append(state)
             continue
-        from adaptigraph.metrics import shape_distance
-        from sim import outline
-
         out.append((state, float(np.mean([shape_distance(outline(material, s, ordered=True), ref)
                                           for s, ref in zip(state, references)]))))
     return out
@@ -165,8 +165,8 @@ class Replays:
         recorded outlines at its frames), (that, the mean over the frames of the Chamfer between its
         `sim.outline` and them, m), computed in the workers too."""
         references = references if references is not None else [None] * len(jobs)
-        cls = scene_class(_material(self.material_json))
-        lanes = cls.LANES if hasattr(cls, "advance_lanes") else 1
+        material = _material(self.material_json)
+        lanes = scene_lanes(material)
         # no more lanes than keep every worker busy: two jobs side by side on each of two workers beat four
         # side by side on one
         lanes = max(1, min(lanes, -(-len(jobs) // max(1, self.workers))))
@@ -174,8 +174,8 @@ class Replays:
         if lanes > 1:
             # longest first: a group takes as long as its longest job, so jobs of close cost share a group;
             # handed out in this order, the groups also leave no worker idle long at the end of a batch
-            cost = [cls.lane_key(params) * float(push.time[_frames(push, frames)[-1]])
-                    for push, params, _, frames in jobs]
+            key = scene_class(material).lane_key
+            cost = [key(params) * float(push.time[_frames(push, frames)[-1]]) for push, params, _, frames in jobs]
             order.sort(key=lambda i: -cost[i])
         groups = [order[i:i + lanes] for i in range(0, len(order), lanes)]
         payload = [(self.material_json, [(references[i], *jobs[i]) for i in group]) for group in groups]

@@ -69,12 +69,6 @@ class RopeSimulator:
         self.c = ti.Vector.field(2, ti.f64, lanes)  # the stick's axis this substep, m
         self.counts = [0] * lanes  # particles each lane was reset with
         self.times = [0.0] * lanes  # s since each lane's current push started
-        self.mass_per_length = [0.0] * lanes
-
-    @property
-    def time(self) -> float:
-        """s since lane 0's current push started."""
-        return self.times[0]
 
     # ---- set-up -------------------------------------------------------------------------
     def reset(self, positions: np.ndarray, radius: float, params: dict[str, float],
@@ -131,15 +125,12 @@ class RopeSimulator:
             self.v[lane, i] = ti.Vector([0.0, 0.0, 0.0])
 
     def set_parameters(self, params: dict[str, float], lane: int = 0) -> None:
-        n, l0 = self.counts[lane], self.l0[lane]
-        length = l0 * (n - 1)
-        self.m[lane] = params["mass"] / n
+        self.m[lane] = params["mass"] / self.counts[lane]
         self.EI[lane] = params["stiffness"]
         self.mu[lane] = params["table_friction"]
         self.gamma[lane] = params["damping"]
         tilt = params["table_tilt"]
         self.g[lane] = [GRAVITY * math.sin(tilt), 0.0, -GRAVITY * math.cos(tilt)]
-        self.mass_per_length[lane] = params["mass"] / length
 
     def stable_dt(self, lane: int = 0) -> float:
         """Largest substep: explicit bending is stable for dt < 2/ω_max, ω_max² = 16 EI / (m l0³)."""
@@ -209,8 +200,6 @@ class RopeSimulator:
         substeps no longer than its `stable_dt()`."""
         if len(durations) != self.lanes:
             raise ValueError(f"{len(durations)} durations for {self.lanes} rope lanes")
-        if len({c for c in self.counts if c}) > 1:
-            raise ValueError(f"rope lanes hold one particle count, got {sorted(set(self.counts))}")
         longest, common = 0, None
         for q, duration in enumerate(durations):
             steps = max(1, math.ceil(duration / self.stable_dt(q) - 1e-9)) if duration > 0 else 0
