@@ -3,7 +3,8 @@ the exact upper bound of a rate.
 
 Chamfer follows the original work: unsquared nearest-neighbour distance, averaged over each set,
 the two directions summed. Pairwise distances are computed by explicit differences, never by
-torch.cdist's matrix-product formula (it cancels badly in float32).
+torch.cdist's matrix-product formula (it cancels badly in float32); the nearest neighbour is found on
+squared distances, and only the N + M nearest are square-rooted.
 """
 
 from __future__ import annotations
@@ -14,15 +15,19 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import beta
 
 
-def pairwise_distances(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Euclidean distances. x: [..., N, D], y: [..., M, D] -> [..., N, M]."""
-    return (x.unsqueeze(-2) - y.unsqueeze(-3)).norm(dim=-1)
+def squared_distances(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Squared Euclidean distances by explicit differences, one coordinate at a time (no [..., N, M, D]
+    temporary: 3x faster than a norm over one). x: [..., N, D], y: [..., M, D] -> [..., N, M]."""
+    d2 = (x[..., :, None, 0] - y[..., None, :, 0]).square_()
+    for k in range(1, x.shape[-1]):
+        d2 += (x[..., :, None, k] - y[..., None, :, k]).square_()
+    return d2
 
 
 def chamfer(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Chamfer distance, m. x: [..., N, D], y: [..., M, D] -> [...]."""
-    d = pairwise_distances(x, y)
-    return d.min(dim=-1).values.mean(dim=-1) + d.min(dim=-2).values.mean(dim=-1)
+    d2 = squared_distances(x, y)
+    return d2.amin(dim=-1).sqrt().mean(dim=-1) + d2.amin(dim=-2).sqrt().mean(dim=-1)
 
 
 def shape_distance(pred, truth) -> float:

@@ -79,6 +79,30 @@ def resample_polyline(points: np.ndarray, count: int) -> np.ndarray:
 
 
 
+def natural_spline(s: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """[len(x), D] the natural cubic spline through (s, y) (s increasing, y [N, D], N >= 2) at `x`: scipy's
+    CubicSpline(bc_type="natural") to rounding, in a third of its time (a replay's outlines pay it at every
+    check frame)."""
+    from scipy.linalg import solveh_banded
+
+    h = np.diff(s)
+    slope = np.diff(y, axis=0) / h[:, None]
+    m = np.zeros_like(y)  # second derivatives, zero at the ends
+    if len(s) > 2:
+        bands = np.empty((2, len(s) - 2))  # the symmetric tridiagonal system, upper form
+        bands[0, 1:] = h[1:-1]
+        bands[1] = 2 * (h[:-1] + h[1:])
+        rhs = 6 * np.diff(slope, axis=0)
+        # (LAPACK's banded solver refuses a 1 x 1 system)
+        m[1:-1] = rhs / bands[1, :, None] if len(s) == 3 else solveh_banded(bands, rhs, check_finite=False)
+    coef = np.stack([y[:-1], slope - h[:, None] * (2 * m[:-1] + m[1:]) / 6, m[:-1] / 2,
+                     (m[1:] - m[:-1]) / (6 * h[:, None])])  # [4, N - 1, D]: powers 0..3 on each interval
+    i = np.clip(np.searchsorted(s, x, side="right") - 1, 0, len(s) - 2)
+    t = (x - s[i])[:, None]
+    c = coef[:, i]
+    return c[0] + t * (c[1] + t * (c[2] + t * c[3]))
+
+
 def _second_differences(s: np.ndarray) -> np.ndarray:
     """[N - 2, N] second divided differences over the parameter values `s` (increasing)."""
     n = len(s)
@@ -101,8 +125,6 @@ def smooth_curve(points: np.ndarray, count: int) -> np.ndarray:
     through sparse samples would put the whole curvature into its corners: a rope rebuilt so from 30 of
     its 40 particles moved 9 mm on its own where its recording lay still (measured).
     """
-    from scipy.interpolate import CubicSpline
-
     points = np.asarray(points, np.float64)
     if len(points) >= 2:
         keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9])
@@ -122,5 +144,5 @@ def smooth_curve(points: np.ndarray, count: int) -> np.ndarray:
     gcv = n * rss / np.maximum(n - GCV_GAMMA * dof, 1e-12) ** 2
     best = int(np.argmin(gcv))
     smooth = points - u @ (shrink[best][:, None] * coef)
-    dense = CubicSpline(s, smooth, bc_type="natural")(np.linspace(0.0, s[-1], max(4 * count, 8 * n)))
+    dense = natural_spline(s, smooth, np.linspace(0.0, s[-1], max(4 * count, 8 * n)))
     return resample_polyline(dense, count)

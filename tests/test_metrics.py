@@ -36,6 +36,13 @@ def test_chamfer_is_symmetric_and_batched(clouds):
     assert chamfer(batch, torch.stack([x, x])).shape == (2,)
 
 
+def test_batched_and_planar_chamfer_match_the_reference_object_by_object():
+    rng = np.random.default_rng(4)
+    x, y = rng.normal(size=(5, 30, 2)) * 0.05, rng.normal(size=(5, 21, 2)) * 0.05
+    got = chamfer(torch.tensor(x), torch.tensor(y)).numpy()
+    np.testing.assert_allclose(got, [reference_chamfer(a, b) for a, b in zip(x, y)], rtol=0, atol=1e-13)
+
+
 def planar_cloud(n=30):
     x = np.random.default_rng(1).uniform(size=(n, 3))
     x[:, 2] = 0.0  # for t normal to the plane, every point's nearest image is its own: |d|² + |t|² >= |t|²

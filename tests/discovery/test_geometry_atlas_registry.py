@@ -7,7 +7,7 @@ import yaml
 from adaptigraph.discovery.atlas import atlas
 from adaptigraph.discovery.compare import Residuals
 from adaptigraph.discovery.fit import LocalFit
-from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve
+from adaptigraph.pointcloud import natural_spline, order_chain, resample_polyline, smooth_curve
 from registry import DEFAULT_PATH, RegistryError, load_registry
 from registry.edit import promote_effect
 
@@ -30,6 +30,18 @@ def test_resample_polyline_spacing_is_equal_and_ends_are_kept():
     gaps = np.linalg.norm(np.diff(out, axis=0), axis=1)
     assert np.allclose(out[[0, -1]], curve()[[0, -1]])
     assert gaps.std() / gaps.mean() < 0.05
+
+
+def test_natural_spline_is_scipys_natural_cubic_spline():
+    from scipy.interpolate import CubicSpline
+
+    rng = np.random.default_rng(5)
+    for n in (2, 3, 4, 41):
+        s = np.concatenate([[0.0], np.cumsum(rng.uniform(0.001, 0.01, n - 1))])
+        y = rng.normal(scale=0.05, size=(n, 3))
+        x = np.concatenate([np.linspace(0.0, s[-1], 300), s])  # the knots themselves included
+        reference = CubicSpline(s, y, bc_type="natural")(x)
+        np.testing.assert_allclose(natural_spline(s, y, x), reference, rtol=0, atol=1e-15)
 
 
 def test_smooth_curve_keeps_clean_samples_and_smooths_noisy_ones():
