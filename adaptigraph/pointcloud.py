@@ -78,40 +78,43 @@ def resample_polyline(points: np.ndarray, count: int) -> np.ndarray:
     return np.stack([np.interp(target, s, points[:, d]) for d in range(points.shape[1])], axis=1)
 
 
-
 def natural_spline(s: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """[len(x), D] the natural cubic spline through (s, y) (s increasing, y [N, D], N >= 2) at `x`: scipy's
-    CubicSpline(bc_type="natural") to rounding, in a third of its time (a replay's outlines pay it at every
-    check frame)."""
+    """[..., M, D] the natural cubic spline through (s, y) at `x`: s [..., N] increasing, y [..., N, D]
+    (N >= 2), x [..., M], with at most one leading batch axis. scipy's CubicSpline(bc_type="natural") to
+    rounding, in a third of its time (a replay's outlines pay it at every check frame)."""
     from scipy.linalg import solveh_banded
 
-    h = np.diff(s)
-    slope = np.diff(y, axis=0) / h[:, None]
+    if np.ndim(s) == 1:
+        return natural_spline(s[None], y[None], x[None])[0]
+    h = np.diff(s, axis=1)  # [B, N - 1]
+    slope = np.diff(y, axis=1) / h[..., None]
     m = np.zeros_like(y)  # second derivatives, zero at the ends
-    if len(s) > 2:
-        bands = np.empty((2, len(s) - 2))  # the symmetric tridiagonal system, upper form
-        bands[0, 1:] = h[1:-1]
-        bands[1] = 2 * (h[:-1] + h[1:])
-        rhs = 6 * np.diff(slope, axis=0)
-        # (LAPACK's banded solver refuses a 1 x 1 system)
-        m[1:-1] = rhs / bands[1, :, None] if len(s) == 3 else solveh_banded(bands, rhs, check_finite=False)
-    coef = np.stack([y[:-1], slope - h[:, None] * (2 * m[:-1] + m[1:]) / 6, m[:-1] / 2,
-                     (m[1:] - m[:-1]) / (6 * h[:, None])])  # [4, N - 1, D]: powers 0..3 on each interval
-    i = np.clip(np.searchsorted(s, x, side="right") - 1, 0, len(s) - 2)
-    t = (x - s[i])[:, None]
-    c = coef[:, i]
-    return c[0] + t * (c[1] + t * (c[2] + t * c[3]))
+    n = s.shape[1]
+    if n > 2:
+        rhs = 6 * np.diff(slope, axis=1)  # [B, N - 2, D]
+        for b in range(len(s)):
+            bands = np.empty((2, n - 2))  # the symmetric tridiagonal system, upper form
+            bands[0, 1:] = h[b, 1:-1]
+            bands[1] = 2 * (h[b, :-1] + h[b, 1:])
+            # (LAPACK's banded solver refuses a 1 x 1 system)
+            m[b, 1:-1] = rhs[b] / bands[1, :, None] if n == 3 else solveh_banded(bands, rhs[b], check_finite=False)
+    coef = np.stack([y[:, :-1], slope - h[..., None] * (2 * m[:, :-1] + m[:, 1:]) / 6, m[:, :-1] / 2,
+                     (m[:, 1:] - m[:, :-1]) / (6 * h[..., None])], axis=1)  # [B, 4, N - 1, D]: powers 0..3
+    i = np.clip(np.stack([np.searchsorted(sb, xb, side="right") for sb, xb in zip(s, x)]) - 1, 0, n - 2)  # [B, M]
+    t = (x - np.take_along_axis(s, i, axis=1))[..., None]
+    c = np.take_along_axis(coef, i[:, None, :, None], axis=2)  # [B, 4, M, D]
+    return c[:, 0] + t * (c[:, 1] + t * (c[:, 2] + t * c[:, 3]))
 
 
 def _second_differences(s: np.ndarray) -> np.ndarray:
-    """[N - 2, N] second divided differences over the parameter values `s` (increasing)."""
-    n = len(s)
-    h = np.diff(s)
-    d = np.zeros((n - 2, n))
+    """[B, N - 2, N] second divided differences over the parameter values `s` ([B, N], increasing)."""
+    b, n = s.shape
+    h = np.diff(s, axis=1)
+    d = np.zeros((b, n - 2, n))
     rows = np.arange(n - 2)
-    d[rows, rows] = 2 / (h[:-1] * (h[:-1] + h[1:]))
-    d[rows, rows + 1] = -2 / (h[:-1] * h[1:])
-    d[rows, rows + 2] = 2 / (h[1:] * (h[:-1] + h[1:]))
+    d[:, rows, rows] = 2 / (h[:, :-1] * (h[:, :-1] + h[:, 1:]))
+    d[:, rows, rows + 1] = -2 / (h[:, :-1] * h[:, 1:])
+    d[:, rows, rows + 2] = 2 / (h[:, 1:] * (h[:, :-1] + h[:, 1:]))
     return d
 
 
@@ -131,18 +134,37 @@ def smooth_curve(points: np.ndarray, count: int) -> np.ndarray:
         points = points[keep]
     if len(points) < 4:
         return resample_polyline(points, count) if len(points) >= 2 else np.repeat(points, count, axis=0)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    return _smooth(points[None], count)[0]
+
+
+def smooth_curves(points: np.ndarray, count: int) -> np.ndarray:
+    """[B, count, D] `smooth_curve` of each of B curves of N points ([B, N, D]), the same bits, in a
+    fraction of the time when they come together (a replay group's lanes and check frames)."""
+    points = np.asarray(points, np.float64)
+    if points.shape[1] < 4 or (np.linalg.norm(np.diff(points, axis=1), axis=2) <= 1e-9).any():
+        return np.stack([smooth_curve(p, count) for p in points])
+    return _smooth(points, count)
+
+
+def _smooth(points: np.ndarray, count: int) -> np.ndarray:
+    """`smooth_curve` of [B, N, D] curves of N >= 4 distinct consecutive points."""
+    b, n, _ = points.shape
+    s = np.concatenate([np.zeros((b, 1)), np.cumsum(np.linalg.norm(np.diff(points, axis=1), axis=2), axis=1)], axis=1)
+    from scipy.linalg import eig_banded
+
     d = _second_differences(s)
-    e, u = np.linalg.eigh(d.T @ d)
-    e = np.clip(e, 0.0, None)
-    coef = u.T @ (points - points.mean(axis=0))  # [N, D] in the penalty's eigenbasis
-    lam = np.logspace(-5, 5, 41)[:, None] / max(float(e.mean()), 1e-300)  # [L, 1]
-    shrink = lam * e[None, :] / (1 + lam * e[None, :])  # [L, N]: the share of each mode removed
-    rss = (shrink ** 2) @ (coef ** 2).sum(axis=1)  # [L]
-    dof = (1 / (1 + lam * e[None, :])).sum(axis=1)
-    n = len(points)
+    penalty = np.swapaxes(d, 1, 2) @ d  # [B, N, N], five bands
+    bands = np.stack([np.pad(np.diagonal(penalty, k, axis1=1, axis2=2), ((0, 0), (k, 0))) for k in (2, 1, 0)], axis=1)
+    # the banded eigensolver: half the time of a dense one at N = 40
+    e, u = (np.stack(a) for a in zip(*(eig_banded(band, check_finite=False) for band in bands)))
+    e = np.clip(e, 0.0, None)  # [B, N]
+    coef = np.swapaxes(u, 1, 2) @ (points - points.mean(axis=1, keepdims=True))  # [B, N, D] in the penalty's eigenbasis
+    lam = np.logspace(-5, 5, 41)[None, :, None] / np.maximum(e.mean(axis=1), 1e-300)[:, None, None]  # [B, L, 1]
+    shrink = lam * e[:, None, :] / (1 + lam * e[:, None, :])  # [B, L, N]: the share of each mode removed
+    rss = ((shrink ** 2) @ (coef ** 2).sum(axis=2)[..., None])[..., 0]  # [B, L]
+    dof = (1 / (1 + lam * e[:, None, :])).sum(axis=2)
     gcv = n * rss / np.maximum(n - GCV_GAMMA * dof, 1e-12) ** 2
-    best = int(np.argmin(gcv))
-    smooth = points - u @ (shrink[best][:, None] * coef)
-    dense = natural_spline(s, smooth, np.linspace(0.0, s[-1], max(4 * count, 8 * n)))
-    return resample_polyline(dense, count)
+    best = np.argmin(gcv, axis=1)
+    smooth = points - u @ (shrink[np.arange(b), best][..., None] * coef)
+    dense = natural_spline(s, smooth, np.linspace(0.0, s[:, -1], max(4 * count, 8 * n), axis=1))
+    return np.stack([resample_polyline(curve, count) for curve in dense])

@@ -72,6 +72,13 @@ def outline(material: Material, points, ordered: bool = False):
     return shape(points, ordered) if shape is not None else points
 
 
+def outlines(material: Material, points, ordered: bool = False) -> list:
+    """`outline` of each of B point sets ([B, N, 3] m) of one count: the same arrays, faster together."""
+    scene = _resolve(SCENES, "simulator", material.simulator)
+    shapes = getattr(scene, "outlines", None)
+    return shapes(points, ordered) if shapes is not None else list(points)
+
+
 def check_file(path) -> None:
     """Raise EpisodeFormatError naming the file, episode, push and rule when a push's frames cannot be its
     material's object as the material's simulator records it (the scene's optional `check`, e.g. a box's

@@ -109,7 +109,7 @@ def _replay_group(group: tuple[str, list[tuple[list | None, Push, dict[str, floa
     """Replays of one group of jobs (side by side where the scene can), each with its error when it has
     references."""
     from adaptigraph.metrics import shape_distance
-    from sim import outline
+    from sim import outlines
 
     material_json, jobs = group
     material = _material(material_json)
@@ -118,13 +118,15 @@ def _replay_group(group: tuple[str, list[tuple[list | None, Push, dict[str, floa
         states = replay_side_by_side(material, plain)
     else:
         states = [replay(material, push, params, frames, radius) for push, params, radius, frames in plain]
-    out = []
-    for (references, *_), state in zip(jobs, states):
-        if references is None:
-            out.append(state)
-            continue
-        out.append((state, float(np.mean([shape_distance(outline(material, s, ordered=True), ref)
-                                          for s, ref in zip(state, references)]))))
+    checked = [k for k, (references, *_) in enumerate(jobs) if references is not None]
+    # the outlines of every checked job's frames at once: one particle count in a group
+    shapes = outlines(material, np.concatenate([states[k] for k in checked]), ordered=True) if checked else []
+    out, at = list(states), 0
+    for k in checked:
+        frames = len(states[k])
+        out[k] = (states[k], float(np.mean([shape_distance(shape, ref)
+                                            for shape, ref in zip(shapes[at:at + frames], jobs[k][0])])))
+        at += frames
     return out
 
 

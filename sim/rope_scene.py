@@ -6,7 +6,7 @@ import functools
 
 import numpy as np
 
-from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve
+from adaptigraph.pointcloud import order_chain, resample_polyline, smooth_curve, smooth_curves
 from registry import Material
 from sim.rope import RopeSimulator
 from sim.rope_layout import laid_rope
@@ -96,10 +96,20 @@ class RopeScene:
         Args:
             points: [N, 3] m, any order (`ordered`: already in order along the rope, e.g. simulated).
         """
+        return RopeScene.outlines(np.asarray(points, np.float64)[None], ordered)[0]
+
+    @staticmethod
+    def outlines(points: np.ndarray, ordered: bool = False) -> list[np.ndarray]:
+        """`outline` of each of B ropes of N points ([B, N, 3] m): the same arrays, the centrelines of
+        ordered ropes smoothed together (a replay group's lanes and check frames)."""
         points = np.asarray(points, np.float64)
-        curve = centreline(points, 4 * len(points), ordered)
-        length = float(np.linalg.norm(np.diff(curve, axis=0), axis=1).sum())
-        return resample_polyline(curve, max(2, int(np.ceil(length / OUTLINE_SPACING)) + 1))
+        count = 4 * points.shape[1]
+        curves = smooth_curves(points, count) if ordered else [centreline(p, count) for p in points]
+        out = []
+        for curve in curves:
+            length = float(np.linalg.norm(np.diff(curve, axis=0), axis=1).sum())
+            out.append(resample_polyline(curve, max(2, int(np.ceil(length / OUTLINE_SPACING)) + 1)))
+        return out
 
     def positions(self, lane: int = 0) -> np.ndarray:
         """[N, 3] simulated particle centres, m."""

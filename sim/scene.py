@@ -65,6 +65,10 @@ class Outlined(Protocol):
     def outline(points: np.ndarray, ordered: bool = False) -> np.ndarray:
         """[K, 3] m the shape through `points` ([N, 3] m; `ordered`: in the simulator's particle order)."""
 
+    @staticmethod
+    def outlines(points: np.ndarray, ordered: bool = False) -> list[np.ndarray]:
+        """`outline` of each of B point sets ([B, N, 3] m), the same arrays, faster together."""
+
 
 @runtime_checkable
 class Checked(Protocol):

@@ -129,3 +129,23 @@ def test_push_sampler_rejects_an_object_outside_the_workspace():
     far = np.full((10, 3), 5.0)
     with pytest.raises(RuntimeError, match="no valid push"):
         sample_push_through(far, ROPE, np.random.default_rng(0))
+
+
+def test_outlines_of_many_ropes_together_are_each_ropes_outline_bit_for_bit(episode):
+    """A replay group outlines its lanes' check frames together; the errors may not depend on the group."""
+    import sim
+
+    frames = np.asarray(episode.pushes[0].object[::7], np.float64)  # [F, N, 3] simulated, in particle order
+    rng = np.random.default_rng(3)
+    noisy = frames + rng.normal(scale=0.001, size=frames.shape)  # smoothed, not interpolated
+    doubled = frames.copy()
+    doubled[1, 5] = doubled[1, 4]  # a repeated point: dropped, so that frame's curve has one point fewer
+    for batch in (frames, noisy, doubled):
+        together = sim.outlines(ROPE, batch, ordered=True)
+        assert len(together) == len(batch)
+        for points, shape in zip(batch, together):
+            assert np.array_equal(shape, sim.outline(ROPE, points, ordered=True))
+    shuffled = frames[:, rng.permutation(frames.shape[1])]  # a recording's points in no order
+    for points, shape in zip(shuffled, sim.outlines(ROPE, shuffled)):
+        assert np.array_equal(shape, sim.outline(ROPE, points))
+        assert 0.2 < np.linalg.norm(np.diff(shape, axis=0), axis=1).sum() < 0.32  # about the rope's length
