@@ -8,6 +8,7 @@ import numpy as np
 # generalized cross-validation's degrees of freedom counted 1.4 times (Kim and Gu 2004): plain GCV
 # undersmoothed noisy rope samples now and then, their length 10% too long (measured on 2 mm noise)
 GCV_GAMMA = 1.4
+DISTINCT = 1e-9  # m: consecutive curve points closer than this are one point
 
 
 def farthest_point_indices(points: np.ndarray, count: int) -> np.ndarray:
@@ -130,7 +131,7 @@ def smooth_curve(points: np.ndarray, count: int) -> np.ndarray:
     """
     points = np.asarray(points, np.float64)
     if len(points) >= 2:
-        keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9])
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > DISTINCT])
         points = points[keep]
     if len(points) < 4:
         return resample_polyline(points, count) if len(points) >= 2 else np.repeat(points, count, axis=0)
@@ -141,7 +142,7 @@ def smooth_curves(points: np.ndarray, count: int) -> np.ndarray:
     """[B, count, D] `smooth_curve` of each of B curves of N points ([B, N, D]), the same bits, in a
     fraction of the time when they come together (a replay group's lanes and check frames)."""
     points = np.asarray(points, np.float64)
-    if points.shape[1] < 4 or (np.linalg.norm(np.diff(points, axis=1), axis=2) <= 1e-9).any():
+    if points.shape[1] < 4 or (np.linalg.norm(np.diff(points, axis=1), axis=2) <= DISTINCT).any():
         return np.stack([smooth_curve(p, count) for p in points])
     return _smooth(points, count)
 
@@ -149,9 +150,9 @@ def smooth_curves(points: np.ndarray, count: int) -> np.ndarray:
 def _smooth(points: np.ndarray, count: int) -> np.ndarray:
     """`smooth_curve` of [B, N, D] curves of N >= 4 distinct consecutive points."""
     b, n, _ = points.shape
-    s = np.concatenate([np.zeros((b, 1)), np.cumsum(np.linalg.norm(np.diff(points, axis=1), axis=2), axis=1)], axis=1)
     from scipy.linalg import eig_banded
 
+    s = np.concatenate([np.zeros((b, 1)), np.cumsum(np.linalg.norm(np.diff(points, axis=1), axis=2), axis=1)], axis=1)
     d = _second_differences(s)
     penalty = np.swapaxes(d, 1, 2) @ d  # [B, N, N], five bands
     bands = np.stack([np.pad(np.diagonal(penalty, k, axis1=1, axis2=2), ((0, 0), (k, 0))) for k in (2, 1, 0)], axis=1)

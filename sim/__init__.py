@@ -67,15 +67,13 @@ def outline(material: Material, points, ordered: bool = False):
     """The object's shape as points that do not depend on how it was sampled: the scene's `outline`
     (a rope's resampled centreline), or the points themselves when the scene has none. `ordered`: the
     points come in the simulator's own particle order."""
-    scene = _resolve(SCENES, "simulator", material.simulator)
-    shape = getattr(scene, "outline", None)
+    shape = getattr(scene_class(material), "outline", None)
     return shape(points, ordered) if shape is not None else points
 
 
 def outlines(material: Material, points, ordered: bool = False) -> list:
     """`outline` of each of B point sets ([B, N, 3] m) of one count: the same arrays, faster together."""
-    scene = _resolve(SCENES, "simulator", material.simulator)
-    shapes = getattr(scene, "outlines", None)
+    shapes = getattr(scene_class(material), "outlines", None)
     return shapes(points, ordered) if shapes is not None else list(points)
 
 
