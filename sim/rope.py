@@ -5,8 +5,12 @@ Physical parameters live in taichi fields, so a new episode's values never recom
 
 A simulator holds `lanes` ropes that are stepped side by side in one serial loop, each with its own
 parameters, time step and tool: their independent constraint chains fill the CPU's pipeline that one
-rope's Gauss-Seidel chain leaves idle (4 lanes: 3.8 us of CPU a rope-substep against 7.4 for one rope,
+rope's Gauss-Seidel chain leaves idle (4 lanes: 2.9 us of CPU a rope-substep against 6.4 for one rope,
 at 40 particles; bench/bench_replay.py). A lane's arithmetic is the one-rope simulator's, in the same order: the same bits.
+
+Self-contacts are swept over a candidate list, not all n²/2 pairs (`_self_contacts`): the same
+corrections in the same order, so the same bits as the sweep over every pair (3.8 -> 2.9 us a
+rope-substep at 4 lanes).
 """
 
 
@@ -22,6 +26,9 @@ LOWERING_SWEEPS = 200  # constraint sweeps that move the rope out of a stick low
 MAX_DT = 1.0 / 600.0  # s; PBD contacts and friction are accurate below this
 SELF_SKIP = 2  # pairs closer along the rope than this never self-collide (neighbours share a segment)
 ITERATIONS = 4  # Gauss-Seidel sweeps per substep; motion per substep is tiny, so 4 hold lengths to <0.1%
+CONTACT_MARGIN = 2.0  # self-contact candidates: pairs closer than 2r + this many radii when the list was built
+SLACK = 0.45  # ... valid while every particle is within this share of the margin from where it was then (< 1/2:
+# two particles that close in on each other from an unlisted distance still end > 2r apart, rounding aside)
 
 
 @ti.data_oriented
@@ -36,9 +43,10 @@ class RopeSimulator:
 
     parameters = frozenset({"stiffness", "table_friction", "mass", "damping", "table_tilt"})
 
-    def __init__(self, max_particles: int = 256, lanes: int = 1):
+    def __init__(self, max_particles: int = 256, lanes: int = 1, margin: float | None = CONTACT_MARGIN):
         ensure_taichi()
         self.capacity, self.lanes = max_particles, lanes
+        self.listed = margin is not None  # self-contacts from a candidate list (None: every pair, every substep)
         shape = (lanes, max_particles)
         self.x = ti.Vector.field(3, ti.f64, shape)  # positions, m
         self.v = ti.Vector.field(3, ti.f64, shape)  # velocities, m/s
@@ -67,6 +75,19 @@ class RopeSimulator:
         self.dt = ti.field(ti.f64, lanes)  # their length, s
         self.t0 = ti.field(ti.f64, lanes)  # push time when the advance started, s
         self.c = ti.Vector.field(2, ti.f64, lanes)  # the stick's axis this substep, m
+        # Self-contact candidates (`_self_contacts`): every pair closer than 2r + margin at `xb`, in the order
+        # the full loop visits them; valid while no particle is more than SLACK of the margin from `xb`
+        self.margin = ti.field(ti.f64, ())  # in rope radii
+        self.margin[None] = 0.0 if margin is None else float(margin)
+        pairs = max_particles * (max_particles - 1) // 2  # every pair: the list never overflows
+        self.pair_i = ti.field(ti.i32, (lanes, pairs))
+        self.pair_j = ti.field(ti.i32, (lanes, pairs))
+        self.pairs = ti.field(ti.i32, lanes)  # candidates listed
+        self.valid = ti.field(ti.i32, lanes)  # 1 while the list may be used (0 after a reset or a fallback)
+        self.xb = ti.Vector.field(3, ti.f64, shape)  # positions the list was built at
+        self.p0 = ti.Vector.field(3, ti.f64, shape)  # positions before the contact sweep (a fallback restores them)
+        self.builds = ti.field(ti.i32, lanes)  # lists built (diagnostics and tests)
+        self.fallbacks = ti.field(ti.i32, lanes)  # sweeps redone over every pair
         self.counts = [0] * lanes  # particles each lane was reset with
         self.times = [0.0] * lanes  # s since each lane's current push started
 
@@ -109,6 +130,7 @@ class RopeSimulator:
         self.skip[lane] = max(SELF_SKIP, math.floor(2.0 * radius / l0) + 1)
         self.table[lane] = int(table)
         self.tool_on[lane] = 0
+        self.valid[lane] = 0  # another rope (radius, spacing, count): its candidates are listed anew
         self.set_parameters(params, lane)
 
     @ti.kernel
@@ -249,7 +271,10 @@ class RopeSimulator:
         for it in range(ITERATIONS):
             self._stretch(n, act)
             if it == 0:
-                self._self_collision(n, act)
+                if ti.static(self.listed):
+                    self._self_contacts(n, act)
+                else:
+                    self._self_collision(n, act)
             self._table(n, act)
             self._pusher(n, act)
         self._friction(n, act)
@@ -296,21 +321,86 @@ class RopeSimulator:
 
     @ti.func
     def _self_collision(self, n, act):
+        """The self-contact sweep over every pair, lane by lane (the lanes are independent: the same bits)."""
+        for q in ti.static(range(self.lanes)):
+            if act[q] == 1:
+                self._self_collision_lane(n, q)
+
+    @ti.func
+    def _self_contacts(self, n, act):
+        """`_self_collision`'s sweep, the same bits, over a candidate list instead of all n²/2 pairs.
+
+        The list holds every pair (in the full sweep's order) closer than 2r + margin when it was built, at
+        `xb`. While no particle lies more than SLACK x margin from `xb` (checked before the sweep and after
+        every correction in it), an unlisted pair stays more than 2r apart, so the full sweep would skip it:
+        the listed pairs' corrections, applied in order, are the full sweep's. A particle that strays
+        further undoes the sweep, redoes it over every pair and lists the candidates anew next time.
+        """
+        for q in ti.static(range(self.lanes)):
+            if act[q] == 1:
+                contact = 2.0 * self.r[q]
+                reach = contact + self.margin[None] * self.r[q]
+                slack = SLACK * self.margin[None] * self.r[q]
+                slack2 = slack * slack
+                near = self.valid[q]
+                if near == 1:
+                    for i in range(n):
+                        e = self.p[q, i] - self.xb[q, i]
+                        if e.dot(e) > slack2:
+                            near = 0
+                if near == 0:  # list the candidates at the current positions
+                    count = 0
+                    for i in range(n):
+                        self.xb[q, i] = self.p[q, i]
+                    for i in range(n):
+                        for j in range(i + self.skip[q], n):
+                            d = self.p[q, j] - self.p[q, i]
+                            if d.dot(d) < reach * reach:
+                                self.pair_i[q, count] = i
+                                self.pair_j[q, count] = j
+                                count += 1
+                    self.pairs[q] = count
+                    self.valid[q] = 1
+                    self.builds[q] += 1
+                for i in range(n):
+                    self.p0[q, i] = self.p[q, i]
+                strayed = 0
+                for k in range(self.pairs[q]):
+                    i, j = self.pair_i[q, k], self.pair_j[q, k]
+                    if self._separate(q, i, j, contact) == 1:
+                        ei, ej = self.p[q, i] - self.xb[q, i], self.p[q, j] - self.xb[q, j]
+                        if ei.dot(ei) > slack2 or ej.dot(ej) > slack2:
+                            strayed = 1
+                if strayed == 1:  # an unlisted pair may have touched: the sweep over every pair instead
+                    for i in range(n):
+                        self.p[q, i] = self.p0[q, i]
+                    self._self_collision_lane(n, q)
+                    self.valid[q] = 0
+                    self.fallbacks[q] += 1
+
+    @ti.func
+    def _self_collision_lane(self, n, q: ti.template()):
         # the squared distance first: most pairs are far apart, and a square root for each of the n²/2
         # pairs was a fifth of a substep (6.8 -> 5.5 us at 40 particles, measured)
+        contact = 2.0 * self.r[q]
         for i in range(n):
-            for j in range(i + SELF_SKIP, n):
-                for q in ti.static(range(self.lanes)):
-                    if act[q] == 1 and j >= i + self.skip[q]:
-                        contact = 2.0 * self.r[q]
-                        d = self.p[q, j] - self.p[q, i]
-                        if d.dot(d) < contact * contact:
-                            dist = d.norm()
-                            wi, wj = self.w[q, i], self.w[q, j]
-                            if dist < contact and dist > 1e-12 and wi + wj > 0:
-                                corr = (contact - dist) / (dist * (wi + wj)) * d
-                                self.p[q, i] -= wi * corr
-                                self.p[q, j] += wj * corr
+            for j in range(i + self.skip[q], n):
+                self._separate(q, i, j, contact)
+
+    @ti.func
+    def _separate(self, q: ti.template(), i, j, contact):
+        """Particles i and j of lane q pushed 2r apart when closer; 1 when they were."""
+        moved = 0
+        d = self.p[q, j] - self.p[q, i]
+        if d.dot(d) < contact * contact:
+            dist = d.norm()
+            wi, wj = self.w[q, i], self.w[q, j]
+            if dist < contact and dist > 1e-12 and wi + wj > 0:
+                corr = (contact - dist) / (dist * (wi + wj)) * d
+                self.p[q, i] -= wi * corr
+                self.p[q, j] += wj * corr
+                moved = 1
+        return moved
 
     @ti.func
     def _table(self, n, act):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.rope import GRAVITY, RopeSimulator
+from sim.rope import CONTACT_MARGIN, GRAVITY, RopeSimulator
 
 RADIUS = 0.005
 
@@ -151,3 +151,37 @@ def test_ropes_side_by_side_are_the_same_bits_as_one_at_a_time(sim):
     assert np.abs(expected[1][-1] - ropes[1][0]).max() > 0.01  # the pushes moved the ropes
     with pytest.raises(ValueError, match="one particle count"):
         lanes.reset(straight(30, 0.2), RADIUS, params(), lane=1)
+
+
+def test_self_contacts_from_the_candidate_list_are_the_same_bits_as_every_pair():
+    """The substep's self-contact sweep visits listed candidates only; the list is rebuilt as the ropes
+    move, and a sweep in which a particle strays past the list's slack is redone over every pair. Either
+    way each rope ends exactly where the sweep over every pair puts it: a hairpin pressed shut by the
+    stick (its arms in contact) and a straight rope carried fast."""
+    radius, n, spacing = 0.005, 40, 0.007
+    arc = int(round(np.pi * 0.005 / spacing))
+    arm = (n - arc) // 2
+    path = np.concatenate([np.c_[np.arange(arm)[::-1] * spacing, np.full(arm, -0.0052)],
+                           np.c_[-0.0052 * np.sin(np.linspace(0, np.pi, arc)), -0.0052 * np.cos(np.linspace(0, np.pi, arc))],
+                           np.c_[np.arange(n - arm - arc) * spacing, np.full(n - arm - arc, 0.0052)]])
+    hairpin = np.c_[path, np.full(n, radius)]
+    ropes = [(hairpin, params(stiffness=1e-7), ([0.06, 0.04], [0.06, -0.01]), 0.1),
+             (straight(n, 0.27), params(stiffness=3e-4, damping=1.0), ([0.12, -0.03], [0.12, 0.12]), 0.5)]
+    sims = {m: RopeSimulator(max_particles=n, lanes=2, margin=m) for m in (None, CONTACT_MARGIN, 1e-4)}
+    for s in sims.values():
+        for q, (x, p, (a, b), speed) in enumerate(ropes):
+            s.reset(x, radius, p, lane=q)
+            s.set_tool(np.array(a), np.array(b), speed, 0.01, lane=q)
+    far = np.abs(np.subtract.outer(np.arange(n), np.arange(n))) >= arc + 4  # the arms' particles, not the bend's
+    closest = []
+    for duration in (0.15, 0.2, 0.1, 0.25):
+        for s in sims.values():
+            s.advance_lanes([duration, duration])
+        for m in (CONTACT_MARGIN, 1e-4):
+            assert np.array_equal(sims[m].lane_positions(), sims[None].lane_positions()), (m, duration)
+        pressed = sims[None].positions(0)
+        closest.append(np.linalg.norm(pressed[:, None] - pressed[None], axis=2)[far].min())
+    assert min(closest) < 2 * radius * 1.02  # the stick pressed the arms together: self-contacts acted
+    assert np.abs(sims[None].positions(1) - ropes[1][0]).max() > 0.05  # the fast push carried the rope
+    assert (sims[CONTACT_MARGIN].builds.to_numpy() > 4).all()  # the list followed the ropes
+    assert sims[1e-4].fallbacks[0] > 0  # a hairpin contact moved a particle past a tiny slack: redone over every pair
