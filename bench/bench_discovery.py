@@ -87,6 +87,12 @@ def other_side(effect) -> float | None:
     return effect.default + 0.7 * (near - effect.default)
 
 
+def _within_or_covered(row: dict) -> bool:
+    """A named value within 25% of the truth, or its bracket (the nearest values tried) covering it."""
+    low, high = row.get("bracket", (np.nan, np.nan))
+    return bool(abs(row["fitted"] - row["value"]) <= 0.25 * abs(row["value"]) or low <= row["value"] <= high)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--material", default="rope")
@@ -194,8 +200,9 @@ def main() -> None:
             result = diagnose(material, episodes, against, config)
             ranked = [c.effect for c in result.probe.candidates]
             fitted = next((c.value for c in result.probe.candidates if c.effect == truth), float("nan"))
+            bracket = next((list(c.bracket) for c in result.probe.candidates if c.effect == truth), [np.nan, np.nan])
             rows.append({"truth": truth, "amplitude": amp, "value": value, "answer": result.answer, "ranked": ranked,
-                         "fitted": fitted, "confusions": [(c["a"], c["b"]) for c in result.confusions],
+                         "fitted": fitted, "bracket": bracket, "confusions": [(c["a"], c["b"]) for c in result.confusions],
                          "ranking": result.ranking(), "verdict": result.verdict, "unexplained": result.unexplained,
                          "reasons": result.reasons,
                          "probes": {"measured": probe_to_dict(result.probe), "null": probe_to_dict(against)}
@@ -208,7 +215,8 @@ def main() -> None:
                 print(f"    {reason}", file=sys.stderr)
             best = result.probe.candidates[0]
             print(f"[{n + 1}/{len(chosen)}] {truth} {amp} {'' if value is None else f'{value:.3g}'}: answer "
-                  f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g}; best "
+                  f"{result.answer} ({result.verdict}); ranking {', '.join(ranked)}; fitted {fitted:.3g} (between "
+                  f"{bracket[0]:.3g} and {bracket[1]:.3g}); best "
                   f"{best.effect} at {best.value:.3g}{' (range end)' if best.at_range_end else ' (beyond declared)' if best.beyond_declared else ''} gain {best.gain:.1%}"
                   f"{' (clears its null)' if best.clears_null else ''}, the null's gain there {best.null_at_value:+.1%} "
                   f"[{best.null_at_value_interval[0]:+.1%}, {best.null_at_value_interval[1]:+.1%}], leaving each "
@@ -239,7 +247,9 @@ def main() -> None:
         top2 = np.mean([r["truth"] in r["ranked"][:2] for r in group])
         within = np.mean([abs(r["fitted"] - r["value"]) <= 0.25 * abs(r["value"]) for r in group if r["answer"] == r["truth"]]
                          or [np.nan])
-        print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}")
+        covered = np.mean([_within_or_covered(r) for r in group if r["answer"] == r["truth"]] or [np.nan])
+        print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}, within 25% "
+              f"or its bracket covering the truth {covered:.0%}")
         for name in names:
             sub = [r for r in rows if r["amplitude"] == amp and r["truth"] == name]
             if not sub:
@@ -247,7 +257,8 @@ def main() -> None:
             props = set(material.properties)
             said = [r for r in sub if r["answer"] == "none" and any(name in p and set(p) & props for p in r["confusions"])]
             print(f"    {name:15s} top-1 {np.mean([r['answer'] == name for r in sub]):.0%}, named values "
-                  f"{[round(r['fitted'], 3) for r in sub if r['answer'] == name]} (truth {sub[0]['value']:.3g})"
+                  f"{[(round(r['fitted'], 3), [round(b, 3) for b in r.get('bracket', [np.nan] * 2)]) for r in sub if r['answer'] == name]}"
+                  f" (truth {sub[0]['value']:.3g})"
                   + (f"; answered none and reported inseparable from a property in {len(said)} of {len(sub)}" if said else ""))
     for name, prop in absorbed.items():  # the right answer: none, with the pair reported
         sub = [r for r in rows if r["truth"] == name]

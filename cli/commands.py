@@ -364,7 +364,8 @@ def cmd_diagnose(args: argparse.Namespace) -> dict:
         print(f"  {reason}", file=sys.stderr)
     for row in r["ranking"]:
         print(f"  {row['effect']:15s} score {row['score']:+.3f}  interval [{row['interval'][0]:+.3f}, "
-              f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g}"
+              f"{row['interval'][1]:+.3f}]  fitted value {row['value']:.4g} (between {row['bracket'][0]:.4g} and "
+              f"{row['bracket'][1]:.4g})"
               f"{'  (at the end of the range searched)' if row['at_range_end'] else ''}"
               f"{'  (beyond its declared range)' if row['beyond_declared'] and not row['at_range_end'] else ''}"
               f"{'  (clears the null)' if row['clears_null'] else ''}"

@@ -71,6 +71,8 @@ class Candidate:
     # the value fitted on the other objects alone (`leave_one_out`); nan with one object
     loo_interval: tuple[float, float] = (float("nan"), float("nan"))  # its bootstrap 5-95% over fit pushes
     loo_values: list = field(default_factory=list)  # per object the value the others fitted, registry units
+    bracket: tuple[float, float] = (float("nan"), float("nan"))  # the nearest values tried either side of the
+    # fitted one (`value_bracket`): where the fit cost's minimum lies, the search's resolution included
 
     @property
     def declared_range(self) -> tuple[float, float]:
@@ -138,7 +140,7 @@ class Candidate:
                 "at_range_end": self.at_range_end, "at_default": self.at_default,
                 "null_at_value": self.null_at_value, "null_at_value_interval": list(self.null_at_value_interval),
                 "shared": self.shared, "loo_gain": self.loo_gain, "loo_interval": list(self.loo_interval),
-                "loo_values": list(self.loo_values), "consistent": self.consistent}
+                "loo_values": list(self.loo_values), "consistent": self.consistent, "bracket": list(self.bracket)}
 
 
 @dataclass
@@ -269,11 +271,12 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         tried = {v: err for v, (_, err) in _tried(values, phi, errors_, trials).items()}
         tried[float(effect.default)] = base  # (φ refitted at the default as at every value searched)
         loo = leave_one_out(base, tried, fit_mask, fit.owner, fit_draws)
+        searched = searched_range(effect, config.extension if name in profiled else 0.0)
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,
                                  refitted=name in profiled,
-                                 range=searched_range(effect, config.extension if name in profiled else 0.0),
+                                 range=searched, bracket=value_bracket(best, tried, *searched),
                                  declared=tuple(map(float, effect.range)),
                                  reference=_reference(fit, name, values, phi, errors_, trials)
                                  if reference and name in answerable else [],
@@ -291,6 +294,17 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
                  (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds, base[held])
+
+
+def value_bracket(value: float, tried, low: float, high: float) -> tuple[float, float]:
+    """The nearest values `tried` below and above the fitted `value` (the searched range's end where none
+    was): if the fit cost has one minimum there, it lies between them. This is the value's resolution,
+    the search's own bias included (a slippery table fitted at a coarse grid point, a damping between
+    the golden-section steps), not a sampling interval: a bootstrap of the pushes moves the fitted value
+    only among the values tried (docs/discovery.md)."""
+    below = [v for v in tried if v < value]
+    above = [v for v in tried if v > value]
+    return (float(max(below)) if below else float(low), float(min(above)) if above else float(high))
 
 
 def leave_one_out(base: np.ndarray, tried: dict[float, np.ndarray], fit_mask: np.ndarray, owner: np.ndarray,
@@ -554,7 +568,8 @@ def probe_from_dict(d: dict) -> Probe:
                                "declared": tuple(c.get("declared", (float("nan"), float("nan")))),
                                "reference": [(v, list(e)) for v, e in c.get("reference", [])],
                                "null_at_value_interval": tuple(c.get("null_at_value_interval", (float("nan"),) * 2)),
-                               "loo_interval": tuple(c.get("loo_interval", (float("nan"),) * 2))})
+                               "loo_interval": tuple(c.get("loo_interval", (float("nan"),) * 2)),
+                               "bracket": tuple(c.get("bracket", (float("nan"),) * 2))})
                   for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
                  {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"],

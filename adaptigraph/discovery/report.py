@@ -204,6 +204,12 @@ def _loo(c) -> str:
         " (not shared)" if c.clears_null and not c.consistent else "")
 
 
+def _bracket(c) -> str:
+    """' (between a and b)': the nearest values tried either side of the fitted one ('' when unknown)."""
+    low, high = c.bracket
+    return f" (between {low:.3g} and {high:.3g})" if np.isfinite(low) and np.isfinite(high) else ""
+
+
 def _searched(c) -> str:
     """The range a candidate's search covered, the registry's beside it where the search went beyond."""
     low, high = c.declared_range
@@ -228,7 +234,8 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
                      "leaving each object out", "fitted value", "default", "range searched", "clears null", "φ refitted"],
                     [[c.effect, c.score, c.gain, c.interval[0], c.interval[1], c.null_gain, c.null_threshold,
                       _at_value(c), _loo(c),
-                      _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else ""),
+                      _quantity(c.value, material.effects[c.effect].unit if c.effect in material.effects else "")
+                      + _bracket(c),
                       c.default, _searched(c),
                       c.clears_null, c.refitted] for c in probe.candidates],
                     [c.effect == answer for c in probe.candidates]),
@@ -240,7 +247,8 @@ def diagnosis_report(path, title: str, diagnosis, material, model_view: dict | N
               f"reject is shared with the null (a control's rig), not a change from it. Leaving each object out: "
               f"per object the value the other objects fit, and the share of the left-out objects' fit-push error "
               f"it removes (5-95% over pushes); a value that does not carry over is not one effect the objects "
-              f"share.</p>"),
+              f"share. Fitted value: between the nearest values tried either side of it, where the fit cost's "
+              f"minimum lies if it has one there (the search's resolution, not a sampling interval).</p>"),
              _png(diagnosis_plots(probe))]
     if diagnosis.confusions:
         body.append("<h2>What these data cannot tell apart</h2>")

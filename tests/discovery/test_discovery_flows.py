@@ -106,6 +106,11 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     top = tilted["ranking"][0]
     assert top["consistent"] and top["loo_interval"][0] > 0 and len(top["loo_values"]) == 2
     assert all(abs(v - top["value"]) <= 0.3 * 0.3 for v in top["loo_values"]), top["loo_values"]
+    # the value's bracket: the nearest values the search tried either side, inside the range searched
+    for row in tilted["ranking"]:
+        low, high = row["bracket"]
+        assert row["range"][0] <= low < row["value"] < high <= row["range"][1] or row["at_range_end"], row
+    assert top["bracket"][1] - top["bracket"][0] < 0.2, top["bracket"]  # the profile search closed in on it
     left = tilted["unexplained"]
     assert 0 < left["mm"] < left["base_mm"] and left["share"] == pytest.approx(left["mm"] / left["base_mm"])
     # the registry declares rope mass absorbed by stiffness (only EI/m moves a rope): always reported
@@ -113,6 +118,7 @@ def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a
     html = Path(tilted["report"]).read_text()
     assert "missing effect: table_tilt" in html and "Left unexplained" in html and "N*m^2" in html
     assert "null&#x27;s gain at the value" in html and "leaving each object out" in html  # (headers are escaped)
+    assert f"(between {top['bracket'][0]:.3g} and {top['bracket'][1]:.3g})" in html
     # the null from a control recording of the same rig instead of simulated objects
     code, controlled = run_json(capfd, ["diagnose", "--model", model["model_uri"], "--measurements",
                                          str(files["tilted"]), "--pushes", "1", "--trials", "4", "--workers", "2",

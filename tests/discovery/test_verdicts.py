@@ -5,7 +5,8 @@ reported as such, distinct from nothing missing."""
 import numpy as np
 import pytest
 
-from adaptigraph.discovery.probe import Candidate, Diagnosis, Probe, _verdict, answer, probe_from_dict, probe_to_dict, unexplained
+from adaptigraph.discovery.probe import (Candidate, Diagnosis, Probe, _verdict, answer, probe_from_dict, probe_to_dict,
+                                         unexplained, value_bracket)
 
 X, Y, Z = np.eye(3)
 
@@ -285,3 +286,19 @@ def test_the_report_marks_a_value_that_does_not_carry_over_only_where_it_decides
     idle.loo_gain, idle.loo_interval, idle.loo_values = 0.0, (0.0, 0.0), [1.0, 1.0]
     assert not idle.consistent and _loo(idle) == "+0.0% [+0.0%, +0.0%] at 1, 1"
     assert _loo(candidate("damping", 1.79, 0.255)) == ""  # one object: nothing left out
+
+
+def test_a_fitted_value_is_bracketed_by_the_nearest_values_tried_and_the_bracket_survives_the_file():
+    tried = {0.0: None, 1.0: None, 3.3: None, 0.486: None, 0.62: None, 0.3: None}  # the keys: values tried
+    assert value_bracket(0.486, tried, 0.0, 24.0) == (0.3, 0.62)
+    assert value_bracket(0.0, tried, 0.0, 24.0) == (0.0, 0.3)  # at the range's end: the end itself
+    assert value_bracket(3.3, tried, 0.0, 24.0) == (1.0, 24.0)  # nothing tried above: the range's end
+    import json
+
+    damping = candidate("damping", 8.0, 0.3)
+    damping.bracket = (6.7, 9.1)
+    d = probe_to_dict(probe([damping], {"damping": X}))
+    assert probe_from_dict(json.loads(json.dumps(d))).candidates[0].bracket == (6.7, 9.1)
+    for c in d["candidates"]:
+        del c["bracket"]
+    assert all(np.isnan(probe_from_dict(d).candidates[0].bracket))  # a file written before brackets reads
