@@ -39,11 +39,16 @@ class RopeSimulator:
     Args:
         max_particles: capacity of the fields; episodes may use fewer.
         lanes: ropes simulated side by side.
+        margin: self-contact candidates are the pairs within 2r + margin rope radii (`_self_contacts`; any
+            margin >= 0 gives the same bits, a larger one rebuilds the list less often); None sweeps
+            every pair every substep (the reference the list is tested against).
     """
 
     parameters = frozenset({"stiffness", "table_friction", "mass", "damping", "table_tilt"})
 
     def __init__(self, max_particles: int = 256, lanes: int = 1, margin: float | None = CONTACT_MARGIN):
+        if margin is not None and not margin >= 0:
+            raise ValueError(f"self-contact margin {margin!r}: must be >= 0 rope radii (or None: every pair)")
         ensure_taichi()
         self.capacity, self.lanes = max_particles, lanes
         self.listed = margin is not None  # self-contacts from a candidate list (None: every pair, every substep)

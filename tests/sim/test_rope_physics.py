@@ -185,3 +185,5 @@ def test_self_contacts_from_the_candidate_list_are_the_same_bits_as_every_pair()
     assert np.abs(sims[None].positions(1) - ropes[1][0]).max() > 0.05  # the fast push carried the rope
     assert (sims[CONTACT_MARGIN].builds.to_numpy() > 4).all()  # the list followed the ropes
     assert sims[1e-4].fallbacks[0] > 0  # a hairpin contact moved a particle past a tiny slack: redone over every pair
+    with pytest.raises(ValueError, match="margin"):
+        RopeSimulator(max_particles=n, margin=-1.0)  # a list that could miss touching pairs
