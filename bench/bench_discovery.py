@@ -87,10 +87,15 @@ def other_side(effect) -> float | None:
     return effect.default + 0.7 * (near - effect.default)
 
 
+def _within(row: dict) -> bool:
+    """A named value within 25% of the truth."""
+    return bool(abs(row["fitted"] - row["value"]) <= 0.25 * abs(row["value"]))
+
+
 def _within_or_covered(row: dict) -> bool:
     """A named value within 25% of the truth, or its bracket (the nearest values tried) covering it."""
     low, high = row.get("bracket", (np.nan, np.nan))
-    return bool(abs(row["fitted"] - row["value"]) <= 0.25 * abs(row["value"]) or low <= row["value"] <= high)
+    return _within(row) or bool(low <= row["value"] <= high)
 
 
 def main() -> None:
@@ -245,7 +250,7 @@ def main() -> None:
             continue
         top1 = np.mean([r["answer"] == r["truth"] for r in group])
         top2 = np.mean([r["truth"] in r["ranked"][:2] for r in group])
-        within = np.mean([abs(r["fitted"] - r["value"]) <= 0.25 * abs(r["value"]) for r in group if r["answer"] == r["truth"]]
+        within = np.mean([_within(r) for r in group if r["answer"] == r["truth"]]
                          or [np.nan])
         covered = np.mean([_within_or_covered(r) for r in group if r["answer"] == r["truth"]] or [np.nan])
         print(f"  {amp}: top-1 {top1:.0%}, top-2 {top2:.0%}, value within 25% (when named) {within:.0%}, within 25% "

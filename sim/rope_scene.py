@@ -100,11 +100,12 @@ class RopeScene:
 
     @staticmethod
     def outlines(points: np.ndarray, ordered: bool = False) -> list[np.ndarray]:
-        """`outline` of each of B ropes of N points ([B, N, 3] m): the same arrays, the centrelines of
-        ordered ropes smoothed together (a replay group's lanes and check frames)."""
+        """`outline` of each of B ropes of N points ([B, N, 3] m): the same arrays, the centrelines
+        smoothed together (a replay group's lanes and check frames)."""
         points = np.asarray(points, np.float64)
-        count = 4 * points.shape[1]
-        curves = smooth_curves(points, count) if ordered else [centreline(p, count) for p in points]
+        if not ordered:  # (`centreline`'s order, so that the ropes are smoothed together either way)
+            points = np.stack([p[order_chain(p)] for p in points])
+        curves = smooth_curves(points, 4 * points.shape[1])
         out = []
         for curve in curves:
             length = float(np.linalg.norm(np.diff(curve, axis=0), axis=1).sum())
