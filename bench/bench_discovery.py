@@ -3,7 +3,7 @@
     python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20 [--first-control 0]]
                                     [--episodes 2] [--pushes 4] [--tool-speed V[,V...]] [--only CASES]
                                     [--simulator NAME] [--frame-rate HZ] [--particles N] [--noise MM]
-                                    [--null control|simulated]
+                                    [--null control|simulated] [--effect-extension SHARE]
 
 The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.5 m/s,
 so that each rope's fit and held-out pushes hold one slow and one fast push (the registry's
@@ -128,6 +128,9 @@ def main() -> None:
                         help="nulls from control recordings of the measurements' source, or simulated objects "
                              "(default: control when the source is not the material's own simulator as registered, else "
                              "simulated, the same thing)")
+    parser.add_argument("--effect-extension", type=float, default=ProbeConfig.effect_extension, metavar="SHARE",
+                        help="how far an effect's profile search goes beyond its declared range, a share of its width "
+                             "(ProbeConfig.effect_extension)")
     parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs, both "
                                           "probes) as JSON here, rewritten after every case")
     args = parser.parse_args()
@@ -142,7 +145,9 @@ def main() -> None:
     sensor = (lambda episodes, seed: with_noise(episodes, args.noise / 1e3, seed)) if args.noise else (lambda e, s: e)
     mismatched = source is not material or args.noise > 0
     null_kind = args.null or ("control" if mismatched else "simulated")
-    config = ProbeConfig(workers=args.workers)
+    if args.effect_extension < 0:
+        parser.error(f"--effect-extension {args.effect_extension:g}: must be >= 0")
+    config = ProbeConfig(workers=args.workers, effect_extension=args.effect_extension)
     started = time.perf_counter()
     def null_recording(seed: int):
         recorder = source if null_kind == "control" else material

@@ -40,8 +40,9 @@ PROFILED = 3  # candidates given the profile search (those whose coarse grid low
 class ProbeConfig:
     property_grid: int = 10  # normalized φ values tried per object, over [-extension, 1 + extension]
     effect_grid: int = 7  # values tried per candidate over its declared range (its default is added)
-    extension: float = 0.2  # as in estimation: objects beyond the training range are found; an effect's profile
-    # search goes as far beyond its declared range (share of its width, within its bounds: `searched_range`)
+    extension: float = 0.2  # as in estimation: objects beyond the training range are found
+    effect_extension: float = 0.2  # an effect's profile search goes this far beyond its declared range (share of
+    # its width, within its bounds: `searched_range`)
     bootstrap: int = 400  # resamples of the held-out pushes for intervals and the null's percentile
     null_quantile: float = 0.99  # a candidate must clear this percentile of its null gain
     confusable: float = 0.9  # |cos| of two signatures above which the data cannot tell them apart
@@ -215,7 +216,7 @@ def probe(material: Material, episodes: list[Episode], config: ProbeConfig = Pro
 def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, names: list[str],
            errors: ReplayErrors, progress, reference: bool = False) -> Probe:
     fit = PhysicsFit(material, errors, np.linspace(-config.extension, 1 + config.extension, config.property_grid),
-                     progress, effect_extension=config.extension)
+                     progress, effect_extension=config.effect_extension)
     props, grid, step, fit_mask, held_mask = fit.props, fit.grid, fit.step, fit.fit_mask, fit.held_mask
 
     # base: φ per object, every effect at its default
@@ -271,7 +272,7 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
         tried = {v: err for v, (_, err) in _tried(values, phi, errors_, trials).items()}
         tried[float(effect.default)] = base  # (φ refitted at the default as at every value searched)
         loo = leave_one_out(base, tried, fit_mask, fit.owner, fit_draws)
-        searched = searched_range(effect, config.extension if name in profiled else 0.0)
+        searched = searched_range(effect, config.effect_extension if name in profiled else 0.0)
         results.append(Candidate(name, best, effect.default, float(gains.sum() / total),
                                  (float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))),
                                  curve=[(float(v), float(c)) for v, c in zip(values, fit_cost)], samples=boot,

@@ -99,3 +99,20 @@ def test_the_searches_replay_the_fit_pushes_only_and_score_held_out_pushes_as_re
     assert jobs[0] < 0.6 * jobs[1], jobs  # one of the two pushes is held out
     # what tells drag from friction (the registry's separated_by_speeds) is read off the recorded frames
     assert fit_only.speeds == pytest.approx(SPEEDS, rel=0.02) and fit_only.speed_span() == pytest.approx(5.0, rel=0.03)
+
+
+def test_an_effects_search_goes_as_far_beyond_its_range_as_the_effect_extension_and_the_properties_grid_keeps_its_own():
+    """`ProbeConfig.effect_extension` widens the profiled effects' searched range alone: the φ grid (and so the
+    base's fit of the properties) follows `extension`, and the range each candidate reports is the one searched."""
+    from adaptigraph.discovery.fit import searched_range
+
+    rope = two_speed_rope()
+    episodes = list(simulate_episodes(rope, Profile(episodes=1, pushes=2), 1_000_033, 1))
+    results = {e: probe(rope, episodes, ProbeConfig(property_grid=4, effect_grid=3, workers=1, effect_extension=e),
+                        ["damping"]) for e in (0.2, 0.5)}
+    damping = rope.effects["damping"]
+    for e, result in results.items():
+        (candidate,) = result.candidates
+        assert candidate.range == pytest.approx(searched_range(damping, e)) and candidate.declared == tuple(damping.range)
+    assert results[0.5].candidates[0].range[1] == pytest.approx(30.0)  # 20 + 0.5 x 20, within the bound 100
+    assert results[0.2].properties == results[0.5].properties and results[0.2].base_error == results[0.5].base_error
