@@ -1,9 +1,12 @@
 """A second rope engine: a top-down pymunk chain of rigid segments, for measurements no taichi rope made.
 
 Each segment is a rigid capsule; neighbours share a pivot and a rotary spring of stiffness EI / l
-(a discrete rod's bending), and every segment is held by the table through a velocity-only pivot and
-gear to the static body whose force and torque are capped at Coulomb's mu * m * g (the friction of a
-segment sliding and of one spinning about its centre under uniform pressure, mu m g l / 4). The table
+(a discrete rod's bending), and every segment rests on the table at two points, a quarter of its length
+either side of its centre, each held by a velocity-only pivot to the static body whose force is capped
+at Coulomb's mu * m * g / 2: friction at each point opposes that point's own velocity, so a segment
+sliding feels mu m g, one spinning about its centre mu m g l / 4 (a uniform rod's), and one doing both
+the coupled friction of a rod (sliding along itself, its spin is hardly braked). Caps on the force and
+on the torque apart would brake both at once, more than any Coulomb contact does. The table
 tilt is gravity's in-plane component; damping is pymunk's global velocity damping. The structure
 differs from `sim/rope.py` in ways no parameter there can express (rigid segments, another spacing,
 rotary springs against an explicit rod force, a solver with its own contact model), so a model trained
@@ -102,9 +105,9 @@ class PymunkRopeScene(KinematicStick):
             shape = pymunk.Segment(body, (-length / 2, 0), (length / 2, 0), r)
             shape.friction, shape.filter = self.stick_friction, rope  # times the stick's 1: the pair's
             space.add(body, shape)
-            for joint, cap in ((pymunk.PivotJoint(space.static_body, body, (0, 0), (0, 0)), mu * normal),
-                               (pymunk.GearJoint(space.static_body, body, 0.0, 1.0), mu * normal * length / 4)):
-                joint.max_bias, joint.max_force = 0.0, cap  # velocity-only: friction, not a position hold
+            for at in (-length / 4, length / 4):  # the two contact points (the static anchor plays no part)
+                joint = pymunk.PivotJoint(space.static_body, body, (0, 0), (at, 0))
+                joint.max_bias, joint.max_force = 0.0, mu * normal / 2  # velocity-only: friction, not a hold
                 space.add(joint)
             bodies.append(body)
         stiffness = params["stiffness"] * MM ** 3 / length  # N m^2 -> kg mm^3 / s^2, over the segment

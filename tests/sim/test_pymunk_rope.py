@@ -59,6 +59,29 @@ def test_sliding_down_incline_accelerates_at_coulomb_rate(tilt, mu):
     assert scene.positions()[:, 0].mean() - before == pytest.approx(0.5 * a * t ** 2, rel=0.03)
 
 
+def test_a_segments_friction_brakes_a_spin_at_coulombs_rate_and_hardly_while_it_slides_along_itself():
+    """Friction at each contact point opposes that point's velocity. Spinning in place, a segment of length
+    l stops at the rate of a uniform rod's friction torque mu m g l / 4; sliding along itself at 1 m/s, its
+    points' velocities lie within 7 deg of its axis, so the same friction slows the slide at mu g and
+    barely brakes the spin (caps on the force and on the torque apart would brake it as fast as in place)."""
+    mu, t, spin = 0.5, 0.05, 10.0
+
+    def after(speed):
+        scene = scene_with(np.array([[0.3, 0.3], [0.35, 0.3]]), table_friction=mu)
+        (body,) = scene.bodies
+        body.velocity, body.angular_velocity = (speed * MM, 0.0), spin
+        scene.advance(t)
+        return body, scene.length
+
+    body, length = after(0.0)
+    braking = mu * 0.02 * GRAVITY * length / 4 / body.moment  # rad/s^2
+    assert spin - braking * t > 0.0, "the test must end before the spin stops"
+    assert body.angular_velocity == pytest.approx(spin - braking * t, rel=0.02, abs=1e-3)
+    body, _ = after(1.0)
+    assert spin - body.angular_velocity < 0.15 * braking * t
+    assert body.velocity.x / MM == pytest.approx(1.0 - mu * 9.81 * t, rel=0.01)
+
+
 def test_nothing_slides_when_friction_holds():
     scene = scene_with(straight(26, 0.25), table_friction=0.5, table_tilt=0.3)  # tan 0.3 = 0.31 < 0.5
     before = scene.positions()
