@@ -27,7 +27,7 @@ import numpy as np
 
 from adaptigraph.episodes.boxes import box_axes
 from registry import Material
-from sim.pymunk_stick import MM, KinematicStick
+from sim.pymunk_stick import FOOT, MM, KinematicStick, support_foot
 
 GRAVITY = 9.81 * MM  # mm/s^2
 DT = 1.0 / 600.0  # s
@@ -35,8 +35,6 @@ ITERATIONS = 10  # a push through the CoP turns the box 0.10 deg (0.05 at 20), a
 SUPPORT = 7  # support points per side: the CoP may lie inside +-(1/2 - 1/(2 SUPPORT)) = +-0.43
 ALONG, ACROSS = 11, 7  # particles along the long and the short side: at most 3 cm apart on a 30 x 20 cm box
 SLOP = 0.05  # mm
-FOOT = 0.01  # the support points' feet together weigh this share of the box
-FOOT_RADIUS = 1.0  # mm, of a foot's moment (a disc): negligible
 WORKSPACE_FILL = 0.3  # a new box's centre lies in the central 30% of the workspace (as a rope's does)
 RECTANGLE = 0.005  # m: how far recorded corners may be from a rectangle (sensor noise and calibration)
 CORNERS = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])  # normalized, counter-clockwise
@@ -156,16 +154,8 @@ class BoxScene(KinematicStick):
         normal = mass * GRAVITY * math.cos(tilt)
         weights = pressure_weights((params["cop_x"], params["cop_y"]))
         foot_mass = FOOT * mass / len(weights)
-        for w, (px, py) in zip(weights, support_grid()):
-            # a light foot pinned to the box, held by the table at its own centre (see above)
-            anchor = (px * length, py * width)
-            foot = pymunk.Body(foot_mass, foot_mass * FOOT_RADIUS ** 2 / 2)
-            foot.position = body.local_to_world(anchor)
-            pin = pymunk.PivotJoint(body, foot, anchor, (0, 0))
-            pin.collide_bodies = False
-            hold = pymunk.PivotJoint(space.static_body, foot, tuple(foot.position), (0, 0))
-            hold.max_bias, hold.max_force = 0.0, params["table_friction"] * normal * w  # friction, not a hold
-            space.add(foot, pin, hold)
+        for w, (px, py) in zip(weights, support_grid()):  # a light foot pinned to the box at each (see above)
+            support_foot(space, body, (px * length, py * width), foot_mass, params["table_friction"] * normal * w)
         tool = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         tool.position = (-1e6, -1e6)  # away until a push
         stick = pymunk.Circle(tool, self.material.tool.radius * MM)

@@ -2,11 +2,12 @@
 
 Each segment is a rigid capsule; neighbours share a pivot and a rotary spring of stiffness EI / l
 (a discrete rod's bending), and every segment rests on the table at two points, a quarter of its length
-either side of its centre, each held by a velocity-only pivot to the static body whose force is capped
-at Coulomb's mu * m * g / 2: friction at each point opposes that point's own velocity, so a segment
-sliding feels mu m g, one spinning about its centre mu m g l / 4 (a uniform rod's), and one doing both
-the coupled friction of a rod (sliding along itself, its spin is hardly braked). Caps on the force and
-on the torque apart would brake both at once, more than any Coulomb contact does. The table
+either side of its centre, each a light foot held by the table with Coulomb's mu * m * g / 2
+(`sim.pymunk_stick.support_foot`, as the box's support points): friction at each point opposes that
+point's own velocity, so a segment sliding feels mu m g whatever its heading, one spinning about its
+centre mu m g l / 4 (a uniform rod's), and one doing both the coupled friction of a rod (sliding along
+itself, its spin is hardly braked). Caps on a segment's force and torque apart would brake both at
+once, more than any Coulomb contact does. The table
 tilt is gravity's in-plane component; damping is pymunk's global velocity damping. The structure
 differs from `sim/rope.py` in ways no parameter there can express (rigid segments, another spacing,
 rotary springs against an explicit rod force, a solver with its own contact model), so a model trained
@@ -27,7 +28,7 @@ import math
 import numpy as np
 
 from registry import Material
-from sim.pymunk_stick import MM, KinematicStick
+from sim.pymunk_stick import FOOT, MM, KinematicStick, support_foot
 from sim.rope_layout import laid_rope
 
 GRAVITY = 9.81 * MM  # mm/s^2
@@ -93,9 +94,10 @@ class PymunkRopeScene(KinematicStick):
         xy = np.asarray(points, np.float64) * MM
         seg = np.diff(xy, axis=0)
         length = float(np.linalg.norm(seg, axis=1).mean())
-        mass = params["mass"] / self.segments
+        share = params["mass"] / self.segments  # a segment's, its two feet included
+        mass = share * (1 - FOOT)
         r = self.radius * MM
-        normal = mass * GRAVITY * math.cos(tilt)
+        normal = share * GRAVITY * math.cos(tilt)
         mu = params["table_friction"]
         bodies, rope = [], pymunk.ShapeFilter(group=1)  # segments of one rope do not collide
         for a, d in zip(xy[:-1], seg):
@@ -105,10 +107,8 @@ class PymunkRopeScene(KinematicStick):
             shape = pymunk.Segment(body, (-length / 2, 0), (length / 2, 0), r)
             shape.friction, shape.filter = self.stick_friction, rope  # times the stick's 1: the pair's
             space.add(body, shape)
-            for at in (-length / 4, length / 4):  # the two contact points (the static anchor plays no part)
-                joint = pymunk.PivotJoint(space.static_body, body, (0, 0), (at, 0))
-                joint.max_bias, joint.max_force = 0.0, mu * normal / 2  # velocity-only: friction, not a hold
-                space.add(joint)
+            for at in (-length / 4, length / 4):  # the two contact points
+                support_foot(space, body, (at, 0.0), FOOT * share / 2, mu * normal / 2)
             bodies.append(body)
         stiffness = params["stiffness"] * MM ** 3 / length  # N m^2 -> kg mm^3 / s^2, over the segment
         law = None if self.stiffening_curvature is None else stiffening(stiffness, self.stiffening_curvature * length / MM)

@@ -7,6 +7,25 @@ import math
 import numpy as np
 
 MM = 1000.0  # mm per m: the pymunk scenes work in millimetres
+FOOT = 0.01  # the support feet of a body together weigh this share of its mass
+FOOT_RADIUS = 1.0  # mm, of a support foot's moment (a disc): negligible
+
+
+def support_foot(space, body, anchor: tuple[float, float], mass: float, cap: float) -> None:
+    """Coulomb friction of the table at `anchor` (body coordinates, mm) of `body`, at most `cap` (kg mm/s^2):
+    a light foot of `mass` pinned there and held by a velocity-only pivot at its own centre, where the
+    clamped impulse opposes the foot's velocity. (A pivot held at an offset anchor of the body itself
+    clamps an impulse skewed by the body's rotation: a box pushed through its centre of pressure turned
+    20 degrees, and a rope segment sliding at 45 degrees to its axis veered to 53 in 0.1 s.)"""
+    import pymunk
+
+    foot = pymunk.Body(mass, mass * FOOT_RADIUS ** 2 / 2)
+    foot.position = body.local_to_world(anchor)
+    pin = pymunk.PivotJoint(body, foot, anchor, (0, 0))
+    pin.collide_bodies = False
+    hold = pymunk.PivotJoint(space.static_body, foot, tuple(foot.position), (0, 0))
+    hold.max_bias, hold.max_force = 0.0, cap  # velocity-only: friction, not a position hold
+    space.add(foot, pin, hold)
 
 
 class KinematicStick:

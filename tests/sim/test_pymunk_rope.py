@@ -59,27 +59,51 @@ def test_sliding_down_incline_accelerates_at_coulomb_rate(tilt, mu):
     assert scene.positions()[:, 0].mean() - before == pytest.approx(0.5 * a * t ** 2, rel=0.03)
 
 
-def test_a_segments_friction_brakes_a_spin_at_coulombs_rate_and_hardly_while_it_slides_along_itself():
-    """Friction at each contact point opposes that point's velocity. Spinning in place, a segment of length
-    l stops at the rate of a uniform rod's friction torque mu m g l / 4; sliding along itself at 1 m/s, its
-    points' velocities lie within 7 deg of its axis, so the same friction slows the slide at mu g and
-    barely brakes the spin (caps on the force and on the torque apart would brake it as fast as in place)."""
-    mu, t, spin = 0.5, 0.05, 10.0
+def two_point_coulomb(v, spin, mu, mass, moment, half, t, steps=20000):
+    """A rigid segment's planar motion under Coulomb friction at two points `half` either side of its
+    centre, each bearing half the weight: each point's friction opposes that point's velocity."""
+    v, theta, dt = np.array(v, float), 0.0, t / steps
+    for _ in range(steps):
+        force, torque = np.zeros(2), 0.0
+        for sign in (-1.0, 1.0):
+            r = sign * half * np.array([math.cos(theta), math.sin(theta)])
+            u = v + spin * np.array([-r[1], r[0]])
+            f = -0.5 * mu * mass * GRAVITY * u / max(np.linalg.norm(u), 1e-9)
+            force, torque = force + f, torque + r[0] * f[1] - r[1] * f[0]
+        v, spin, theta = v + dt * force / mass, spin + dt * torque / moment, theta + dt * spin
+    return v, spin
 
-    def after(speed):
-        scene = scene_with(np.array([[0.3, 0.3], [0.35, 0.3]]), table_friction=mu)
-        (body,) = scene.bodies
-        body.velocity, body.angular_velocity = (speed * MM, 0.0), spin
-        scene.advance(t)
-        return body, scene.length
 
-    body, length = after(0.0)
-    braking = mu * 0.02 * GRAVITY * length / 4 / body.moment  # rad/s^2
-    assert spin - braking * t > 0.0, "the test must end before the spin stops"
-    assert body.angular_velocity == pytest.approx(spin - braking * t, rel=0.02, abs=1e-3)
-    body, _ = after(1.0)
-    assert spin - body.angular_velocity < 0.15 * braking * t
-    assert body.velocity.x / MM == pytest.approx(1.0 - mu * 9.81 * t, rel=0.01)
+@pytest.mark.parametrize("speed, heading, spin", [(1.0, 0.0, 10.0), (1.0, 45.0, 0.0), (0.0, 0.0, 10.0)])
+def test_a_segments_friction_opposes_each_contact_points_velocity(speed, heading, spin):
+    """A segment of the rope set sliding and spinning on its own follows Coulomb friction at its two
+    contact points (a quarter of its length either side of its centre): sliding at 45 deg to its axis it
+    keeps its heading and slows at mu g; spinning in place it stops at mu m g l / 4 over its moment (a
+    uniform rod's); sliding along itself its spin is hardly braked. (Caps on a segment's force and torque
+    apart braked that spin as fast as in place; pivots at offset anchors of the segment itself turned
+    the 45 deg slide to 53 deg in 0.1 s.)"""
+    mu, t = 0.5, 0.05
+    scene = scene_with(np.array([[0.3, 0.3], [0.35, 0.3]]), table_friction=mu)
+    (body,) = scene.bodies
+    direction = np.array([math.cos(math.radians(heading)), math.sin(math.radians(heading))])
+    body.velocity, body.angular_velocity = tuple(speed * MM * direction), spin
+    feet = [b for b in scene.space.bodies if b is not body and b.body_type == pymunk.Body.DYNAMIC]
+    for foot in feet:  # the segment moves as one rigid body from the start
+        foot.velocity = body.velocity_at_world_point(foot.position)
+    mass = body.mass + sum(f.mass for f in feet)
+    moment = body.moment + sum(f.moment + f.mass * (f.position - body.position).get_length_sqrd() for f in feet)
+    v, w = two_point_coulomb(speed * MM * direction, spin, mu, mass, moment, scene.length / 4, t)
+    scene.advance(t)
+    assert np.array(body.velocity) / MM == pytest.approx(v / MM, abs=2e-3)  # m/s
+    assert body.angular_velocity == pytest.approx(w, abs=0.05)  # rad/s
+    if speed and not spin:
+        assert np.linalg.norm(v) / MM == pytest.approx(speed - mu * 9.81 * t, rel=1e-3)
+        assert math.degrees(math.atan2(body.velocity.y, body.velocity.x)) == pytest.approx(heading, abs=0.1)
+    if spin and not speed:
+        braking = mu * mass * GRAVITY * scene.length / 4 / moment  # rad/s^2
+        assert spin - braking * t > 0.0 and w == pytest.approx(spin - braking * t, abs=0.01)
+    if spin and speed:
+        assert spin - w < 0.2 * spin  # in place it loses all but 0.01 rad/s
 
 
 def test_nothing_slides_when_friction_holds():
