@@ -3,7 +3,7 @@
     python bench/bench_discovery.py [--material rope] [--seed-base 5000] [--seeds 5] [--controls 20 [--first-control 0]]
                                     [--episodes 2] [--pushes 4] [--tool-speed V[,V...]] [--only CASES]
                                     [--simulator NAME] [--frame-rate HZ] [--particles N] [--noise MM]
-                                    [--null control|simulated] [--effect-extension SHARE]
+                                    [--null control|simulated] [--effect-extension SHARE] [--stratify]
 
 The measurement protocol (the default): 2 ropes x 4 pushes, the pushes alternately at 0.1 and 0.5 m/s,
 so that each rope's fit and held-out pushes hold one slow and one fast push (the registry's
@@ -131,6 +131,8 @@ def main() -> None:
     parser.add_argument("--effect-extension", type=float, default=ProbeConfig.effect_extension, metavar="SHARE",
                         help="how far an effect's profile search goes beyond its declared range, a share of its width "
                              "(ProbeConfig.effect_extension)")
+    parser.add_argument("--stratify", action="store_true",
+                        help="bootstrap the pushes within each speed class (ProbeConfig.stratify)")
     parser.add_argument("--out", help="also write every case's row (truth, answer, ranking, fitted value, pairs, both "
                                           "probes) as JSON here, rewritten after every case")
     args = parser.parse_args()
@@ -147,7 +149,7 @@ def main() -> None:
     null_kind = args.null or ("control" if mismatched else "simulated")
     if args.effect_extension < 0:
         parser.error(f"--effect-extension {args.effect_extension:g}: must be >= 0")
-    config = ProbeConfig(workers=args.workers, effect_extension=args.effect_extension)
+    config = ProbeConfig(workers=args.workers, effect_extension=args.effect_extension, stratify=args.stratify)
     started = time.perf_counter()
     def null_recording(seed: int):
         recorder = source if null_kind == "control" else material

@@ -32,6 +32,7 @@ SHARED_LEVEL = 0.95  # a candidate's value is a change from the null only where 
 # there is below 0 in this share of the bootstrap resamples (the upper end of its 5-95% interval)
 LOO_LEVEL = 0.05  # a candidate is consistent across objects when its leave-one-object-out gain's bootstrap
 # bound at this level is above 0: the value fitted on the other objects improves the left-out ones' pushes
+STRATUM_RATIO = 1.5  # pushes whose speeds lie within this factor of the next slower one's share a bootstrap stratum
 PROFILED = 3  # candidates given the profile search (those whose coarse grid lowers the fit cost most): a small
 # effect may lower no coarse cost at the base's φ, so the best one alone is not enough (bench_discovery.py)
 
@@ -44,6 +45,9 @@ class ProbeConfig:
     effect_extension: float = 0.2  # an effect's profile search goes this far beyond its declared range (share of
     # its width, within its bounds: `searched_range`)
     bootstrap: int = 400  # resamples of the held-out pushes for intervals and the null's percentile
+    stratify: bool = False  # resample the pushes within each speed class (`speed_strata`), keeping each class's
+    # count, as the protocol fixes it; unstratified, 1 in 16 resamples of 2 slow and 2 fast held-out pushes
+    # holds no fast push, where a table friction shows (bench/README.md)
     null_quantile: float = 0.99  # a candidate must clear this percentile of its null gain
     confusable: float = 0.9  # |cos| of two signatures above which the data cannot tell them apart
     workers: int = 1
@@ -157,6 +161,7 @@ class Probe:
     confusable: float = 0.9
     speeds: tuple[float, ...] = ()  # m/s of every recorded push, from the tool's frames; () when not known
     held_base: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [held-out pushes] the base's errors, m
+    held_strata: tuple[int, ...] = ()  # [held-out pushes] the bootstrap's speed class of each; () unstratified
 
     def speed_span(self) -> float:
         """Fastest over slowest recorded push speed (1 for one speed; nan when not known)."""
@@ -238,11 +243,15 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     _, (base,) = fit.run([[fit.params(p) for p in phi]], every=True)
 
     results = []
+    from sim.replay import tool_motion
+
+    speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     rng = np.random.default_rng(config.seed)
-    held = np.flatnonzero(held_mask)
-    draws = rng.integers(0, len(held), size=(config.bootstrap, len(held)))
-    fitted = np.flatnonzero(fit_mask)
-    fit_draws = rng.integers(0, len(fitted), size=(config.bootstrap, len(fitted)))
+    held, fitted = np.flatnonzero(held_mask), np.flatnonzero(fit_mask)
+    held_strata = speed_strata(np.array(speeds)[held]) if config.stratify else None
+    draws = resamples(rng, len(held), config.bootstrap, held_strata)
+    fit_draws = resamples(rng, len(fitted), config.bootstrap,
+                          speed_strata(np.array(speeds)[fitted]) if config.stratify else None)
     coarse = {}
     for name in names:
         effect = material.effects[name]
@@ -290,11 +299,34 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
                                                  for k in np.flatnonzero(fit_mask)]))
     results.sort(key=lambda c: -c.gain)
     properties = dict(zip((e.name for e in episodes), fit.properties(phi)))
-    from sim.replay import tool_motion
-
-    speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     return Probe(material.name, properties, float(base[held].mean()), results, signatures,
-                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds, base[held])
+                 (int(fit_mask.sum()), int(held_mask.sum())), config.confusable, speeds, base[held],
+                 () if held_strata is None else tuple(int(k) for k in held_strata))
+
+
+def speed_strata(speeds) -> np.ndarray:
+    """[pushes] the speed class of each push: in order of speed, a push more than `STRATUM_RATIO` times faster
+    than the next slower one starts a new class (0.1 and 0.5 m/s: two; 0.10 and 0.12: one)."""
+    v = np.asarray(speeds, float)
+    order = np.argsort(v, kind="stable")
+    strata = np.zeros(len(v), int)
+    k = 0
+    for a, b in zip(order[:-1], order[1:]):
+        k += int(v[b] > STRATUM_RATIO * max(v[a], 1e-12))
+        strata[b] = k
+    return strata
+
+
+def resamples(rng: np.random.Generator, n: int, bootstrap: int, strata: np.ndarray | None = None) -> np.ndarray:
+    """[bootstrap, n] indices of n items drawn with replacement: from all of them (`strata` None), or each
+    stratum's positions from that stratum's items, so every resample holds each stratum's count."""
+    if strata is None:
+        return rng.integers(0, n, size=(bootstrap, n))
+    out = np.empty((bootstrap, n), dtype=np.int64)
+    for k in np.unique(strata):
+        members = np.flatnonzero(strata == k)
+        out[:, members] = members[rng.integers(0, len(members), size=(bootstrap, len(members)))]
+    return out
 
 
 def value_bracket(value: float, tried, low: float, high: float) -> tuple[float, float]:
@@ -378,7 +410,8 @@ def calibrate(result: Probe, null: Probe, quantile: float = 0.99, bootstrap: int
     bootstrap interval; then rank by gain beyond the null."""
     by_name = {c.effect: c for c in null.candidates}
     held = len(null.held_base)
-    draws = np.random.default_rng(seed).integers(0, held, size=(bootstrap, held)) if held else None
+    strata = np.array(null.held_strata) if len(null.held_strata) == held and held else None  # as the null's own
+    draws = resamples(np.random.default_rng(seed), held, bootstrap, strata) if held else None
     for c in result.candidates:
         n = by_name.get(c.effect)
         if n is not None:
@@ -557,6 +590,7 @@ def judge(material: Material, measured: Probe, null: Probe, quantile: float = Pr
 def probe_to_dict(p: Probe) -> dict:
     return {"material": p.material, "properties": p.properties, "base_error": p.base_error, "pushes": list(p.pushes),
             "confusable": p.confusable, "speeds": list(p.speeds), "held_base": np.asarray(p.held_base).tolist(),
+            "held_strata": list(p.held_strata),
             "signatures": {k: v.tolist() for k, v in p.signatures.items()},
             "candidates": [{**{k: v for k, v in c.__dict__.items() if k != "samples"}, "samples": c.samples.tolist()}
                            for c in p.candidates]}
@@ -574,4 +608,5 @@ def probe_from_dict(d: dict) -> Probe:
                   for c in d["candidates"]]
     return Probe(d["material"], d["properties"], d["base_error"], candidates,
                  {k: np.asarray(v) for k, v in d["signatures"].items()}, tuple(d["pushes"]), d["confusable"],
-                 tuple(d.get("speeds", ())), np.asarray(d.get("held_base", []), dtype=float))
+                 tuple(d.get("speeds", ())), np.asarray(d.get("held_base", []), dtype=float),
+                 tuple(int(k) for k in d.get("held_strata", ())))

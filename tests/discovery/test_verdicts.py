@@ -302,3 +302,47 @@ def test_a_fitted_value_is_bracketed_by_the_nearest_values_tried_and_the_bracket
     for c in d["candidates"]:
         del c["bracket"]
     assert all(np.isnan(probe_from_dict(d).candidates[0].bracket))  # a file written before brackets reads
+
+
+def test_speed_classes_split_where_a_push_is_more_than_half_again_faster_than_the_next_slower():
+    from adaptigraph.discovery.probe import speed_strata
+
+    assert speed_strata([0.5, 0.1, 0.5, 0.1]).tolist() == [1, 0, 1, 0]
+    assert speed_strata([0.10, 0.12, 0.14, 0.5]).tolist() == [0, 0, 0, 1]  # a chain of near speeds is one class
+    assert speed_strata([0.3, 0.3]).tolist() == [0, 0] and speed_strata([]).tolist() == []
+
+
+def test_a_stratified_resample_keeps_each_speed_class_count_and_the_plain_one_is_unchanged():
+    """2 slow and 2 fast held-out pushes: 1 in 16 plain resamples holds no fast push (a table friction shows
+    in the fast ones), none of the stratified; without strata the draws are the generator's plain ones."""
+    from adaptigraph.discovery.probe import resamples, speed_strata
+
+    strata = speed_strata([0.1, 0.5, 0.1, 0.5])
+    fast = np.flatnonzero(strata == 1)
+    plain = resamples(np.random.default_rng(0), 4, 4000)
+    assert np.array_equal(plain, np.random.default_rng(0).integers(0, 4, size=(4000, 4)))
+    assert np.isin(plain, fast).sum(axis=1).min() == 0
+    assert abs(np.mean(~np.isin(plain, fast).any(axis=1)) - 1 / 16) < 0.015
+    drawn = resamples(np.random.default_rng(0), 4, 4000, strata)
+    assert (strata[drawn] == strata).all()  # each position drawn from its own class
+    assert len(np.unique(drawn[:, 1])) == 2 and set(np.unique(drawn[:, 1])) == set(fast)
+
+
+def test_the_bootstrap_strata_survive_the_null_file_and_calibrate_resamples_the_null_within_them():
+    from adaptigraph.discovery.probe import calibrate
+
+    null = probe([Candidate("table_friction", 0.5, 0.5, 0.0, (0.0, 0.0), samples=np.zeros(3),
+                            reference=[(0.5, [1.0, 1.0, 1.0, 1.0]), (1.5, [1.0, 0.0, 1.0, 0.0])])], {"table_friction": X})
+    null.held_base, null.held_strata = np.ones(4), (0, 1, 0, 1)
+    assert probe_from_dict(probe_to_dict(null)).held_strata == (0, 1, 0, 1)
+    legacy = probe_to_dict(null)
+    del legacy["held_strata"]
+    assert probe_from_dict(legacy).held_strata == ()
+    # at 1.5 the null's fast pushes (class 1) gain everything, its slow ones nothing: resampled within the
+    # classes every resample gains half; unstratified, some resamples hold no fast push and gain nothing
+    measured = probe([Candidate("table_friction", 1.5, 0.5, 0.8, (0.7, 0.9))], {"table_friction": X})
+    low = calibrate(measured, null).candidates[0].null_at_value_interval
+    assert low == pytest.approx((0.5, 0.5))
+    null.held_strata = ()
+    plain = calibrate(probe([Candidate("table_friction", 1.5, 0.5, 0.8, (0.7, 0.9))], {"table_friction": X}), null)
+    assert plain.candidates[0].null_at_value_interval[0] < 0.5 - 1e-9
