@@ -248,10 +248,10 @@ def _probe(material: Material, episodes: list[Episode], config: ProbeConfig, nam
     speeds = tuple(round(tool_motion(p)[2], 4) for e in episodes for p in e.pushes)
     rng = np.random.default_rng(config.seed)
     held, fitted = np.flatnonzero(held_mask), np.flatnonzero(fit_mask)
-    held_strata = speed_strata(np.array(speeds)[held]) if config.stratify else None
+    strata = speed_strata(speeds) if config.stratify else None  # every recorded push's speed class
+    held_strata = None if strata is None else strata[held]
     draws = resamples(rng, len(held), config.bootstrap, held_strata)
-    fit_draws = resamples(rng, len(fitted), config.bootstrap,
-                          speed_strata(np.array(speeds)[fitted]) if config.stratify else None)
+    fit_draws = resamples(rng, len(fitted), config.bootstrap, None if strata is None else strata[fitted])
     coarse = {}
     for name in names:
         effect = material.effects[name]
