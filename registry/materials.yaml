@@ -206,3 +206,82 @@ materials:
               training: {epochs: 6}, model: {hidden: 24, propagation_steps: 2, mlp_layers: 1}}
       quick: {description: "demo: minutes", episodes: 200, pushes: 5, training: {epochs: 20, threads: 1}}
       paper: {description: "the paper's scale", episodes: 1000, pushes: 5, training: {epochs: 30, threads: 1}}
+
+  cloth:
+    description: >-
+      Square cloth on a table, grasped at a point by a gripper, lifted, dragged and released (taichi).
+      XPBD stretch and shear plus an explicit bending force, all driven by the bending rigidity; table
+      contact with Coulomb friction; hashed self-collision.
+    simulator: taichi_cloth
+    tool: {kind: gripper, radius: 0.005, particles: 2}   # two fingertips 1 cm apart across the drag
+    particles:
+      simulated: 400     # a 20 x 20 grid: 1.1-1.6 cm between particles on a 20-30 cm cloth
+      recorded: 100      # farthest-point sampled, identities fixed per episode
+    properties:
+      stiffness:
+        unit: N*m
+        description: >-
+          bending rigidity per unit width; the stretch and shear compliances follow it on a log scale
+          (sim/cloth.py: 1e-4 and 1e-1 m/N at 1e-6 N*m, 1e-7 and 1e-4 m/N at 3e-4 N*m)
+        bounds: [1.0e-7, 3.0e-3]
+        range: [1.0e-6, 3.0e-4]   # bending lengths (B / (rho g))^(1/3) of 6-40 mm at 0.5 kg/m^2
+        sampling: log_uniform
+    effects:
+      table_friction:
+        unit: "1"
+        description: Coulomb friction coefficient between cloth and table (static = kinetic); not coupled to stiffness
+        default: 0.5
+        range: [0.1, 1.0]
+        bounds: [0.0, 3.0]
+        separated_by: >-
+          drags at two speeds: the cloth released from a fast drag slides v^2/(2 mu g) before it stops,
+          which no stiffness mimics; under a slow drag the part on the table is held by friction alike
+        separated_by_speeds: 3.0
+      mass:
+        unit: kg
+        description: total mass of the cloth
+        default: 0.03
+        range: [0.01, 0.1]
+        bounds: [0.001, 1.0]
+        separated_by: >-
+          no grasp: every force on the cloth but bending acts per unit mass (gravity, table friction, air
+          damping; the gripper is a moving constraint) and its compliances are declared per unit mass, so
+          only B / m enters the motion and the fitted stiffness absorbs a hidden mass (B / m kept); weigh the cloth
+        absorbed_by: stiffness   # tests/sim/test_cloth.py: doubling B and m together changes nothing
+      damping:
+        unit: 1/s
+        description: air damping of every particle's velocity
+        default: 1.0
+        range: [0.0, 10.0]
+        bounds: [0.0, 100.0]
+        separated_by: "drags at two speeds: air drag grows with speed, Coulomb friction does not"
+        separated_by_speeds: 3.0
+    geometry:
+      size: {unit: m, description: side of the square cloth, bounds: [0.05, 1.0], range: [0.20, 0.30]}
+      fold: {unit: "1", description: "share of one side folded over, when the cloth is laid folded", bounds: [0.0, 0.5], range: [0.15, 0.45]}
+      crumple: {unit: "1", description: "share one side is compressed by in waves, when the cloth is laid crumpled", bounds: [0.0, 0.6], range: [0.1, 0.35]}
+    interaction:
+      sampler: grasp_drag
+      push_length: [0.05, 0.20]   # the drag's length
+      lift: [0.01, 0.05]
+      start_clearance: 0.0        # the gripper closes on the cloth
+      tool_speed: 0.1
+      settle_time: 0.5
+      frame_rate: 30
+      workspace: [-0.35, 0.35, -0.225, 0.225]   # 70 cm x 45 cm table
+    steps:
+      tool_travel: 0.015
+    graph:
+      object_radius: 0.04
+      object_neighbours: 8
+      tool_radius: 0.03
+      tool_neighbours: 10
+    estimation:
+      cost: chamfer
+    profiles:
+      tiny: {description: "tests: seconds", episodes: 4, pushes: 2,
+             training: {epochs: 1, batch_size: 8}, model: {hidden: 16, propagation_steps: 1, mlp_layers: 1}}
+      small: {description: "discovery tests: a model that learns something in a minute", episodes: 16, pushes: 3,
+              training: {epochs: 6}, model: {hidden: 24, propagation_steps: 2, mlp_layers: 1}}
+      quick: {description: "demo: minutes", episodes: 200, pushes: 5, training: {epochs: 20, threads: 1}}
+      paper: {description: "the paper's scale", episodes: 1000, pushes: 5, training: {epochs: 30, threads: 1}}

@@ -133,12 +133,17 @@ class Interaction(_Frozen):
     settle_time: float = Field(ge=0, description="s recorded after the tool stops")
     frame_rate: float = Field(gt=0, description="Hz of recorded frames")
     workspace: tuple[float, float, float, float] = Field(description="x_min, x_max, y_min, y_max in m")
+    lift: tuple[float, float] | None = Field(None, description="m, how high a gripper lifts what it holds "
+                                             "before the drag (a gripper's interactions only; push_length is "
+                                             "then the drag's length)")
 
     @model_validator(mode="after")
     def _check(self) -> Interaction:
         lo, hi = self.push_length
         if not 0 < lo <= hi:
             raise ValueError(f"push_length {list(self.push_length)} must satisfy 0 < low <= high")
+        if self.lift is not None and not 0 <= self.lift[0] <= self.lift[1]:
+            raise ValueError(f"lift {list(self.lift)} must satisfy 0 <= low <= high")
         x0, x1, y0, y1 = self.workspace
         if not (x0 < x1 and y0 < y1):
             raise ValueError(f"workspace {list(self.workspace)} must have x_min < x_max and y_min < y_max")
@@ -271,11 +276,16 @@ class Material(_Frozen):
                 raise ValueError(f"point: names {self.point[0]!r} twice; it needs one property per box axis")
             if self.particles.recorded < 4:
                 raise ValueError(f"point: needs the 4 corners as the first particles, but {self.particles.recorded} are recorded")
+        if (self.tool.kind == "gripper") != (self.interaction.lift is not None):
+            raise ValueError(f"interaction.lift: declared for a gripper's grasps and only for them (tool.kind "
+                             f"is {self.tool.kind!r})")
         return self
 
     def simulation_view(self) -> dict:
         """The declarations that determine simulated data (not how a model reads them)."""
         view = self.model_dump(mode="json", exclude=MODEL_SECTIONS | {"profiles"})
+        if view["interaction"]["lift"] is None:  # a pusher's: its data keep the keys they had before lifts existed
+            del view["interaction"]["lift"]
         return {**view, "profiles": {name: p.data_view() for name, p in self.profiles.items()}}
 
     def physical_parameters(self, properties: dict[str, float], effects: dict[str, float] | None = None) -> dict[str, float]:

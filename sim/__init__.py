@@ -17,8 +17,9 @@ from registry import Material, RegistryError
 
 SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene",
           "pymunk_rope_sticky": "sim.pymunk_rope:StickyStickRopeScene",
-          "pymunk_rope_stiffening": "sim.pymunk_rope:StiffeningRopeScene", "pymunk_box": "sim.box:BoxScene"}
-PUSH_SAMPLERS = {"push_through": "sim.pushes:sample_push_through"}
+          "pymunk_rope_stiffening": "sim.pymunk_rope:StiffeningRopeScene", "pymunk_box": "sim.box:BoxScene",
+          "taichi_cloth": "sim.cloth_scene:ClothScene"}
+PUSH_SAMPLERS = {"push_through": "sim.pushes:sample_push_through", "grasp_drag": "sim.grasps:sample_grasp_drag"}
 TABLES = ("SCENES", "PUSH_SAMPLERS")  # the registration tables: one entry per simulator or sampler
 PACKAGE = Path(__file__).parent
 
@@ -77,21 +78,47 @@ def outlines(material: Material, points, ordered: bool = False) -> list:
     return shapes(points, ordered) if shapes is not None else list(points)
 
 
+GRASP_REACH = 0.02  # m: a gripper that holds the object has a fingertip at most this far from one of its particles
+
+
+def check_grasp(push) -> str | None:
+    """Why a gripper's recorded interaction (`adaptigraph.episodes.Push`) cannot be a grasp, in one line:
+    no `grasp` flags, an action that is not x0, y0, x1, y1, lift, or a frame flagged as held whose
+    fingertips are all further than `GRASP_REACH` from every object particle; None when it can be."""
+    if push.grasp is None:
+        return "a gripper's interaction needs its 'grasp' flags (1 while it holds the object)"
+    if len(push.action) != 5:
+        return (f"a gripper's action is x0, y0, x1, y1, lift (5 numbers), not {len(push.action)} "
+                f"(a push-only action)")
+    for t in np.flatnonzero(push.grasp):
+        gap = np.linalg.norm(push.tool[t][:, None].astype(np.float64) - push.object[t][None], axis=2).min()
+        if gap > GRASP_REACH:
+            return (f"frame {t}: 'grasp' is 1 while the fingertips are {gap * 100:.1f} cm from every particle "
+                    f"(a gripper holds within {GRASP_REACH * 100:.0f} cm)")
+    return None
+
+
 def check_file(path) -> None:
     """Raise EpisodeFormatError naming the file, episode, push and rule when a push's frames cannot be its
     material's object as the material's simulator records it (the scene's optional `check`, e.g. a box's
-    four corners first); a file of a material the registry does not declare is checked by the format only."""
+    four corners first; a gripper's grasps, `check_grasp`); a file of a material the registry does not
+    declare is checked by the format only."""
     from adaptigraph.episodes import EpisodeFormatError, EpisodeReader
     from registry import load_registry
 
     with EpisodeReader(path) as reader:
         material = load_registry().materials.get(reader.material)
-        check = None if material is None else getattr(_resolve(SCENES, "simulator", material.simulator), "check", None)
-        if check is None:
+        if material is None:
+            return
+        check = getattr(_resolve(SCENES, "simulator", material.simulator), "check", None)
+        gripper = material.tool.kind == "gripper"
+        if check is None and not gripper:
             return
         for episode in reader:
             for k, push in enumerate(episode.pushes):
-                reason = check(np.asarray(push.object, np.float64))
+                reason = check(np.asarray(push.object, np.float64)) if check is not None else None
+                if reason is None and gripper:
+                    reason = check_grasp(push)
                 if reason:
                     raise EpisodeFormatError(path, f"{material.name}: {reason}", episode.name, str(k))
 

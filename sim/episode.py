@@ -19,28 +19,38 @@ def episode_seed(seed: int, index: int) -> int:
 
 
 def record_push(scene, action: np.ndarray, material: Material, keep: np.ndarray, speed: float | None = None) -> Push:
-    """Run one push at `speed` (m/s; default the registry's first) and the settling after it, recording
-    frames at the registry's frame rate.
+    """Run one interaction at `speed` (m/s; default the registry's first) and the settling after it,
+    recording frames at the registry's frame rate: a push (x0, y0, x1, y1), or for a gripper a grasp
+    (x0, y0, x1, y1, lift: `sim.scene.Gripping.start_grasp`), recorded with its `grasp` flags.
 
     Returns:
         Push with object [T, len(keep), 3] and tool [T, M, 3] in m, time [T] in s.
     """
     interaction = material.interaction
-    start, end = action[:2], action[2:]
+    start, end = action[:2], action[2:4]
     speed = speed or interaction.push_speed(0)
-    duration = np.linalg.norm(end - start) / speed + interaction.settle_time
+    gripper = material.tool.kind == "gripper"
+    if gripper and len(action) != 5:
+        raise ValueError(f"material {material.name!r} is moved by a gripper: an action is x0, y0, x1, y1, lift "
+                         f"(5 numbers), not {len(action)}")
+    travel = np.linalg.norm(end - start) + (float(action[4]) if gripper else 0.0)
+    duration = travel / speed + interaction.settle_time
     frames = int(np.ceil(duration * interaction.frame_rate - 1e-9)) + 1
     frame_dt = 1.0 / interaction.frame_rate
-    scene.start_push(start, end, speed)
+    if gripper:
+        scene.start_grasp(start, end, float(action[4]), speed)
+    else:
+        scene.start_push(start, end, speed)
     objects, tools = [scene.positions()[keep]], [scene.tool_particles(0.0)]
     for k in range(1, frames):
         scene.advance(frame_dt)
         objects.append(scene.positions()[keep])
         tools.append(scene.tool_particles(k * frame_dt))
     scene.end_push()
+    grasp = np.array([scene.grasping(k * frame_dt) for k in range(frames)], np.uint8) if gripper else None
     return Push(object=np.asarray(objects, np.float32), tool=np.asarray(tools, np.float32),
                 time=(np.arange(frames) * frame_dt).astype(np.float32),
-                action=np.asarray(action, np.float32), correspondence=True)
+                action=np.asarray(action, np.float32), correspondence=True, grasp=grasp)
 
 
 def simulate_episode(material: Material, pushes: int, seed: int, name: str,

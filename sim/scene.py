@@ -100,5 +100,19 @@ class Laned(Protocol):
         the time simulated) is put side by side, so that no lane waits long for the others."""
 
 
+@runtime_checkable
+class Gripping(Protocol):
+    """Optional: a gripper's scene (the registry's tool kind "gripper"): its interactions are grasps, and
+    its `start_push` refuses a push. `sim.episode.record_push` calls these for such a material."""
+
+    def start_grasp(self, start: np.ndarray, end: np.ndarray, lift: float, speed: float | None = None) -> None:
+        """The gripper closes on the object at `start` ([2] m), lifts what it holds by `lift` (m), drags it
+        straight to `end` ([2] m) at `speed` (m/s; the registry's first when None) and opens there."""
+
+    def grasping(self, t: float) -> bool:
+        """Whether the gripper holds the object `t` s after the grasp started (the file's `grasp` flag)."""
+
+
 REQUIRED = ("reset", "positions", "start_push", "advance", "end_push", "tool_particles")
-OPTIONAL = {"place": Replayable, "outline": Outlined, "check": Checked, "advance_lanes": Laned}
+OPTIONAL = {"place": Replayable, "outline": Outlined, "check": Checked, "advance_lanes": Laned,
+            "start_grasp": Gripping}

@@ -82,12 +82,12 @@ def test_compare_rejects_a_file_of_another_material(setup, tmp_path, capfd):
     from adaptigraph.episodes import EpisodeReader, EpisodeWriter
 
     model, files = setup
-    other = tmp_path / "cloth.h5"
-    with EpisodeReader(files["control"]) as reader, EpisodeWriter(other, "cloth", "measured/x") as writer:
+    other = tmp_path / "clay.h5"
+    with EpisodeReader(files["control"]) as reader, EpisodeWriter(other, "clay", "measured/x") as writer:
         writer.write(next(iter(reader)))
     code = main(["compare", "--model", model["model_uri"], "--measurements", str(other)])
     err = capfd.readouterr().err.strip().splitlines()
-    assert code == 2 and "cloth" in err[-1] and "rope" in err[-1]
+    assert code == 2 and "clay" in err[-1] and "rope" in err[-1]
 
 
 def test_diagnose_names_the_hidden_tilt_against_the_simulated_null_and_against_a_control_recording(setup, capfd):
@@ -137,13 +137,13 @@ def test_diagnose_rejects_a_control_of_another_material_in_one_line(setup, tmp_p
     from adaptigraph.episodes import EpisodeReader, EpisodeWriter
 
     model, files = setup
-    other = tmp_path / "cloth.h5"
-    with EpisodeReader(files["control"]) as reader, EpisodeWriter(other, "cloth", "measured/x") as writer:
+    other = tmp_path / "clay.h5"
+    with EpisodeReader(files["control"]) as reader, EpisodeWriter(other, "clay", "measured/x") as writer:
         writer.write(next(iter(reader)))
     code = main(["diagnose", "--model", model["model_uri"], "--measurements", str(files["tilted"]),
                  "--control", str(other)])
     err = capfd.readouterr().err.strip().splitlines()
-    assert code == 2 and "--control" in err[-1] and "cloth" in err[-1]
+    assert code == 2 and "--control" in err[-1] and "clay" in err[-1]
 
 
 def test_discover_adds_the_effect_retrains_and_compares_again_only_rerunning_what_changed(setup, tmp_path,

@@ -27,7 +27,7 @@ def test_the_shipped_examples_validate():
 
 
 @pytest.mark.parametrize("change, where, words", [
-    ({"materials": ["rope", "ropes"]}, "materials", "unknown material 'ropes' (declared: box, rope)"),
+    ({"materials": ["rope", "ropes"]}, "materials", "unknown material 'ropes' (declared: box, cloth, rope)"),
     ({"profile": "huge"}, "profile", "has no profile 'huge'"),
     ({"training": {"epoch": 3}}, "training.epoch", "unknown key"),
     ({"planning": {"episode": 3}}, "planning.episode", "unknown key"),

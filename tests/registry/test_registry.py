@@ -91,7 +91,7 @@ def test_adding_an_effect_as_property_is_a_registry_edit(tmp_path):
 
 
 def test_unknown_material_profile_range_and_effect_are_one_line_errors():
-    with pytest.raises(RegistryError, match="unknown material 'clay'.*declared: box, rope"):
+    with pytest.raises(RegistryError, match="unknown material 'clay'.*declared: box, cloth, rope"):
         resolve("clay", "tiny")
     with pytest.raises(RegistryError, match="no profile 'huge'"):
         resolve("rope", "huge")

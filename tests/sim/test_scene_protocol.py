@@ -6,7 +6,7 @@ import inspect
 import pytest
 
 import sim
-from sim.scene import OPTIONAL, REQUIRED, Laned, Scene
+from sim.scene import OPTIONAL, REQUIRED, Gripping, Laned, Scene
 
 
 def _parameters(function) -> list[str]:
@@ -32,6 +32,8 @@ def test_every_registered_scene_has_the_protocols_members_with_its_parameters(na
         assert isinstance(cls.LANES, int) and cls.LANES > 1, name
         assert _parameters(cls.lane_key) == _parameters(Laned.lane_key), name
         assert _parameters(cls.lane_positions) == _parameters(Laned.lane_positions), name
+    if hasattr(cls, "start_grasp"):
+        assert _parameters(cls.grasping) == _parameters(Gripping.grasping), name
 
 
 def test_the_protocol_names_what_the_callers_call():
@@ -45,7 +47,7 @@ def test_the_protocol_names_what_the_callers_call():
         for node in ast.walk(ast.parse((root / path).read_text())):
             if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "scene":
                 called.add(node.attr)
-    assert called == set(REQUIRED) | {"place", "advance_lanes", "lane_positions"}, called
+    assert called == set(REQUIRED) | {"place", "advance_lanes", "lane_positions", "start_grasp", "grasping"}, called
 
 
 def test_a_class_missing_a_member_is_not_a_scene():
