@@ -213,6 +213,7 @@ materials:
       XPBD stretch and shear plus an explicit bending force, all driven by the bending rigidity; table
       contact with Coulomb friction; hashed self-collision.
     simulator: taichi_cloth
+    planar: false        # lifted by the gripper: no gate towards a planar rigid motion in the model
     tool: {kind: gripper, radius: 0.005, particles: 2}   # two fingertips 1 cm apart across the drag
     particles:
       simulated: 400     # a 20 x 20 grid: 1.1-1.6 cm between particles on a 20-30 cm cloth

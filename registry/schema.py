@@ -230,7 +230,7 @@ class Profile(_Frozen):
         return self.model_dump(mode="json", exclude={"training", "model"})
 
 
-MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid", "point", "tasks"}  # read by the model only; editing them never regenerates data
+MODEL_SECTIONS = {"steps", "graph", "estimation", "rigid", "planar", "point", "tasks"}  # read by the model only; editing them never regenerates data
 
 
 class Material(_Frozen):
@@ -249,6 +249,9 @@ class Material(_Frozen):
     tasks: dict[Name, Task] = Field(default_factory=dict, description="planning tasks by name (adaptigraph plan)")
     rigid: bool = Field(False, description="the object moves as one rigid body (a box): the model predicts only "
                         "its rigid motion, a translation in the table plane and a turn")
+    planar: bool = Field(True, description="the object's motion is mostly in the table plane (a pushed rope): "
+                         "a deformable object's step may be gated towards a planar rigid motion "
+                         "(ModelConfig.deformation_gate); false for an object that is lifted (a grasped cloth)")
     point: tuple[Name, Name] | None = Field(None, description="two properties that name a point in box "
                                             "coordinates (the spec: along corner 0 -> 1 and 1 -> 2, divided by "
                                             "the sides): the model gives every particle its offset to that point, "

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adaptigraph.episodes.tools import GRASP_REACH
 from registry import Material, RegistryError
 
 SCENES = {"taichi_rope": "sim.rope_scene:RopeScene", "pymunk_rope": "sim.pymunk_rope:PymunkRopeScene",
@@ -76,9 +77,6 @@ def outlines(material: Material, points, ordered: bool = False) -> list:
     """`outline` of each of B point sets ([B, N, 3] m) of one count: the same arrays, faster together."""
     shapes = getattr(scene_class(material), "outlines", None)
     return shapes(points, ordered) if shapes is not None else list(points)
-
-
-GRASP_REACH = 0.02  # m: a gripper that holds the object has a fingertip at most this far from one of its particles
 
 
 def check_grasp(push) -> str | None:

@@ -36,6 +36,7 @@ class MaterialInfo:
     tool_travel: float
     phi_mean: tuple[float, ...] = ()  # normalized mean φ of the training objects: the "w/o adaptation" input
     rigid: bool = False  # the object moves as one rigid body: its steps are rigid motions only
+    planar: bool = True  # its motion is mostly in the table plane: the deformation gate applies (registry `planar`)
     point: tuple[int, int] | None = None  # properties (indices) naming a point in box coordinates (registry `point`)
 
     def mean_phi(self) -> tuple[float, ...]:
@@ -47,7 +48,7 @@ class MaterialInfo:
         return cls(name=m.name, properties=tuple(m.properties), scales=scales,
                    object_radius=m.graph.object_radius, object_neighbours=m.graph.object_neighbours,
                    tool_radius=m.graph.tool_radius, tool_neighbours=m.graph.tool_neighbours,
-                   tool_travel=m.steps.tool_travel, rigid=m.rigid,
+                   tool_travel=m.steps.tool_travel, rigid=m.rigid, planar=m.planar,
                    point=None if m.point is None else tuple(list(m.properties).index(n) for n in m.point))
 
 

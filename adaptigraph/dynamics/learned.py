@@ -16,6 +16,7 @@ from adaptigraph.dynamics.config import ModelConfig, ModelInputError
 from adaptigraph.dynamics.graph import Edges, GraphParams, build_edges, offsets, tile
 from adaptigraph.dynamics.network import GraphNetwork
 from adaptigraph.episodes.boxes import box_point
+from adaptigraph.episodes.tools import GRASP_REACH
 from registry.schema import from_unit, to_unit
 
 
@@ -30,6 +31,8 @@ class State:
     phi: [G, P_slots] normalized properties placed in the model's property slots (zeros elsewhere).
     contact: [G] m, per graph the radius about each tool particle's vertical axis that its object's
     particles stay out of (`steps.contact_radius`; 0: no rule); None: no rule for any graph.
+    holding: [G] int, per graph the steps ahead during which its gripper holds the object (`PushSteps.holding`:
+    the particles within `GRASP_REACH` of the fingertips move with them); None: no gripper in the batch.
     """
 
     objects: torch.Tensor
@@ -39,25 +42,29 @@ class State:
     materials: list[str]
     phi: torch.Tensor
     contact: torch.Tensor | None = None
+    holding: torch.Tensor | None = None
 
     def head(self, graphs: int) -> State:
         """The first `graphs` graphs of the batch."""
         objects, tools = sum(self.object_counts[:graphs]), sum(self.tool_counts[:graphs])
         return State(self.objects[:, :objects], self.tools[:, :tools], self.object_counts[:graphs],
                      self.tool_counts[:graphs], self.materials[:graphs], self.phi[:graphs],
-                     None if self.contact is None else self.contact[:graphs])
+                     None if self.contact is None else self.contact[:graphs],
+                     None if self.holding is None else self.holding[:graphs])
 
     def to(self, device: torch.device) -> State:
         """The same batch on `device` (itself when already there)."""
         if self.objects.device == device:
             return self
         return State(self.objects.to(device), self.tools.to(device), self.object_counts, self.tool_counts,
-                     self.materials, self.phi.to(device), None if self.contact is None else self.contact.to(device))
+                     self.materials, self.phi.to(device), None if self.contact is None else self.contact.to(device),
+                     None if self.holding is None else self.holding.to(device))
 
     def advanced(self, objects_next: torch.Tensor, tools_next: torch.Tensor) -> State:
-        """The state one step later: histories shifted by one."""
+        """The state one step later: histories shifted by one, each gripper's hold one step shorter."""
         return State(torch.cat([self.objects[1:], objects_next[None]]), torch.cat([self.tools[1:], tools_next[None]]),
-                     self.object_counts, self.tool_counts, self.materials, self.phi, self.contact)
+                     self.object_counts, self.tool_counts, self.materials, self.phi, self.contact,
+                     None if self.holding is None else (self.holding - 1).clamp_min(0))
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,7 @@ class LearnedSimulator(nn.Module):
         self.config = config
         self.slots = {slot: i for i, slot in enumerate(config.property_slots)}
         self.rigid = {m.name: m.rigid for m in config.materials}
+        self.planar = {m.name: m.planar for m in config.materials}
         if any(self.rigid.values()) and not config.rigid_motion:
             rigid = ", ".join(n for n, r in self.rigid.items() if r)
             raise ModelInputError(f"material(s) {rigid} move rigidly: the model needs rigid_motion (its rigid head)")
@@ -299,7 +307,8 @@ class LearnedSimulator(nn.Module):
                 out = out[: state.objects.shape[1]] + self.rigid_displacement(state, motion[:, :3], objects)
                 if gate is not None:  # rigid objects: the fitted motion alone (g = 0)
                     fitted = self.fitted_rigid(state, out, objects)
-                    g = torch.sigmoid(gate + GATE_OFFSET).masked_fill(rigid_graph, 0.0)[objects]
+                    lifted = torch.tensor([not self.planar[m] for m in state.materials], device=out.device)
+                    g = torch.sigmoid(gate + GATE_OFFSET).masked_fill(rigid_graph, 0.0).masked_fill(lifted, 1.0)[objects]
                     out = fitted + g[:, None] * (out - fitted)
                 elif bool(rigid.any()):
                     out = torch.where(rigid[:, None], self.fitted_rigid(state, out, objects), out)
@@ -309,7 +318,28 @@ class LearnedSimulator(nn.Module):
         else:
             out = out[: state.objects.shape[1]]
         nxt = state.objects[-1] + out * self.config.normalization.velocity
-        return self.kept_out(state, tools_next, nxt) if self.config.tool_contact else nxt
+        nxt = self.kept_out(state, tools_next, nxt) if self.config.tool_contact else nxt
+        return self.held(state, tools_next, nxt)
+
+    def held(self, state: State, tools_next: torch.Tensor, objects_next: torch.Tensor) -> torch.Tensor:
+        """`objects_next` [No, 3] m with what a gripper holds carried by it: in each graph whose gripper holds the
+        object through this step (`State.holding` > 0), every particle within `GRASP_REACH` of the fingertips'
+        centre moves by the centre's motion, whatever the network predicted (no planar rule: a lift is a lift)."""
+        if state.holding is None or not bool((state.holding > 0).any()):
+            return objects_next
+        device, dtype = objects_next.device, objects_next.dtype
+        tool_counts = torch.tensor(state.tool_counts, device=device)
+        tool_graph = torch.repeat_interleave(torch.arange(len(tool_counts), device=device), tool_counts)
+        sizes = tool_counts.clamp_min(1).to(dtype)[:, None]
+        centre = lambda x: torch.zeros(len(tool_counts), 3, dtype=dtype, device=device).index_add_(  # noqa: E731
+            0, tool_graph, x.to(dtype)) / sizes
+        before, after = centre(state.tools[-1]), centre(tools_next)
+        graph_of = torch.repeat_interleave(torch.arange(len(tool_counts), device=device),
+                                           torch.tensor(state.object_counts, device=device))
+        current = state.objects[-1].to(dtype)
+        near = (current - before[graph_of]).norm(dim=1) <= GRASP_REACH
+        holds = (state.holding.to(device) > 0)[graph_of] & near
+        return torch.where(holds[:, None], current + (after - before)[graph_of], objects_next)
 
     def kept_out(self, state: State, tools_next: torch.Tensor, objects_next: torch.Tensor) -> torch.Tensor:
         """`objects_next` [No, 3] m with every particle of a deformable object kept out of the tool (a vertical

@@ -165,7 +165,8 @@ class Windows:
                                           carry=targets, carried=rigid)
         state = State(objects, cat(tools), [o.shape[1] for o in objs], [t.shape[1] for t in tools],
                       [p.material for p in pushes], torch.from_numpy(np.stack(phis)),
-                      torch.tensor([p.steps.contact for p in pushes], dtype=torch.float64))
+                      torch.tensor([p.steps.contact for p in pushes], dtype=torch.float64),
+                      holding([p.steps for p in pushes], [self.index[w][1] for w in chosen]))
         return state, cat(futures), targets
 
 
@@ -210,6 +211,14 @@ def rigid_walk(objects: torch.Tensor, counts: list[int], scale: float | list[flo
     return moved, torch.where(chosen, shifted, carry)
 
 
+def holding(pushes: list[PushSteps], starts: list[int]) -> torch.Tensor | None:
+    """[G] the steps each push's gripper still holds its object after its start step; None when no push has
+    a gripper (`State.holding`)."""
+    if all(p.grasp is None for p in pushes):
+        return None
+    return torch.tensor([p.holding(t) for p, t in zip(pushes, starts)], dtype=torch.int64)
+
+
 def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: list[str],
                 unit_phis: list[np.ndarray], starts: list[int] | None = None,
                 ahead: int | None = None) -> tuple[State, torch.Tensor]:
@@ -227,6 +236,7 @@ def start_state(model: LearnedSimulator, pushes: list[PushSteps], materials: lis
     state = State(cat([history(p.object, t, h) for p, t in zip(pushes, starts)]),
                   cat([history(p.tool, t, h) for p, t in zip(pushes, starts)]),
                   [p.object.shape[1] for p in pushes], [p.tool.shape[1] for p in pushes], list(materials),
-                  torch.from_numpy(phi), torch.tensor([p.contact for p in pushes], dtype=torch.float64))
+                  torch.from_numpy(phi), torch.tensor([p.contact for p in pushes], dtype=torch.float64),
+                  holding(pushes, starts))
     end = lambda t: None if ahead is None else t + 1 + ahead  # noqa: E731
     return state, cat([p.tool[t + 1:end(t)] for p, t in zip(pushes, starts)])

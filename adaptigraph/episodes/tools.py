@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+GRASP_REACH = 0.02  # m: a gripper that holds the object has its fingertips' centre at most this far from
+# the particles it holds (the simulator's grasp and the file check use it; the model moves those with it)
 STRAIGHT = 0.002  # m: how far a straight push's tool centre may stray from the line through its ends
 STEADY = np.radians(2.0)  # rad: how far a push's tool may turn and still be one that keeps its yaw
 

@@ -79,7 +79,9 @@ class Objective:
         # needs one tensor) and each push leaves the batch at its own last step
         longest = max(p.steps for p in obs.pushes)
         self.padded = [PushSteps(p.object, np.concatenate([p.tool, np.repeat(p.tool[-1:], longest - p.steps, 0)]),
-                                 p.correspondence, p.contact) for p in obs.pushes]
+                                 p.correspondence, p.contact,
+                                 None if p.grasp is None else np.pad(p.grasp, (0, longest - p.steps)))
+                       for p in obs.pushes]
         windows = (sum(len(self._starts(p)) for p in obs.pushes) if outcome == "steps" else len(obs.pushes))
         # vertices one candidate adds to a batched rollout
         self.vertices = sum(p.object.shape[1] + p.tool.shape[1] for p in obs.pushes) / len(obs.pushes) * windows
