@@ -336,7 +336,8 @@ class ClothSimulator:
         self._bucket()
         for it in range(ITERATIONS):
             self._distances(dt)
-            self._self_collision()
+            if it == 0:
+                self._self_collision()
             self._table()
         self._friction()
         for i in range(n):
@@ -418,8 +419,8 @@ class ClothSimulator:
     @ti.func
     def _self_collision(self):
         """Particles closer than CONTACT * h are pushed apart, unless they are grid neighbours (their own
-        edges hold them); candidates from the cells of `_bucket` (a particle moves far less than a cell in
-        a substep)."""
+        edges hold them); candidates from the cells of `_bucket`. Once a substep, in its first sweep (as the
+        rope's self-contacts): in every sweep episodes took 1.5 times as long (1.74 against 1.16 s)."""
         n = self.n[None]
         reach = CONTACT * self.h[None]
         for i in range(n):
