@@ -350,7 +350,23 @@ def cmd_compare(args: argparse.Namespace) -> dict:
                               "model_uri", "correspondence")}
 
 
+def _check_replayable(measurements: str) -> None:
+    """diagnose and discover replay recorded pushes in the material's simulator: it must rebuild an object
+    from a recorded frame (`sim.scene.Replayable`), checked before the model is loaded or Prefect starts."""
+    from adaptigraph.episodes import validate_file
+    from registry import get_material
+    from sim import scene_class
+
+    name = validate_file(measurements)["material"]
+    material = get_material(name)
+    if not hasattr(scene_class(material), "place"):
+        raise UsageError(f"{measurements}: {name}'s simulator {material.simulator!r} cannot rebuild an object from a "
+                         f"recorded frame (no place), so its pushes cannot be replayed for the physics probe; "
+                         f"compare works without it")
+
+
 def cmd_diagnose(args: argparse.Namespace) -> dict:
+    _check_replayable(args.measurements)
     _check_measured(args)
     start_flows()
     from flows.discovery import diagnose
@@ -391,6 +407,7 @@ def cmd_add_effect(args: argparse.Namespace) -> dict:
 
 
 def cmd_discover(args: argparse.Namespace) -> dict:
+    _check_replayable(args.measurements)
     _check_measured(args)
     start_flows()
     from flows.discovery import discover

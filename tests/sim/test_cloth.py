@@ -206,3 +206,19 @@ def test_a_cloth_file_that_is_no_grasp_is_refused_in_one_line(tmp_path, capsys):
         import re
 
         assert re.search(rule, err[0]), err[0]
+
+
+def test_diagnose_and_discover_say_in_one_line_that_a_cloth_cannot_be_replayed_yet(tmp_path, capsys):
+    from cli.main import main
+
+    t = 4
+    cloth = np.tile(flat(3, 3, 0.1).astype(np.float32), (t, 1, 1))
+    tips = np.tile(np.array([[[0.0, -0.005, 0.01], [0.0, 0.005, 0.01]]], np.float32), (t, 1, 1))
+    path = _cloth_file(tmp_path / "cloth.h5", {
+        "object": cloth, "tool": tips, "time": (np.arange(t) / 30).astype(np.float32),
+        "action": np.array([0, 0, 0.1, 0, 0.02], np.float32), "grasp": np.array([1, 1, 0, 0], np.uint8)})
+    for command in ("diagnose", "discover"):
+        capsys.readouterr()
+        assert main([command, "--model", str(tmp_path / "none.pt"), "--measurements", str(path)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "cannot rebuild an object from a recorded frame" in err[0] and "compare" in err[0], err
