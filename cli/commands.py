@@ -354,12 +354,12 @@ def _check_replayable(measurements: str) -> None:
     """diagnose and discover replay recorded pushes in the material's simulator: it must rebuild an object
     from a recorded frame (`sim.scene.Replayable`), checked before the model is loaded or Prefect starts."""
     from adaptigraph.episodes import validate_file
-    from registry import get_material
+    from registry import load_registry
     from sim import scene_class
 
     name = validate_file(measurements)["material"]
-    material = get_material(name)
-    if not hasattr(scene_class(material), "place"):
+    material = load_registry().materials.get(name)  # undeclared: _check_measured names the mismatch
+    if material is not None and not hasattr(scene_class(material), "place"):
         raise UsageError(f"{measurements}: {name}'s simulator {material.simulator!r} cannot rebuild an object from a "
                          f"recorded frame (no place), so its pushes cannot be replayed for the physics probe; "
                          f"compare works without it")

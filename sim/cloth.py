@@ -130,7 +130,6 @@ class ClothSimulator:
         self.bucket = ti.field(ti.i32, n)
         self.cell = ti.Vector.field(3, ti.i32, n)
         self.shape = (0, 0)
-        self.lift = 0.0  # m, the current grasp's lift
         self.time = 0.0  # s since the current grasp started
 
     # ---- set-up -------------------------------------------------------------------------
@@ -242,7 +241,6 @@ class ClothSimulator:
         self.grip_top[None] = lift / speed
         self.grip_end[None] = (lift + length) / speed
         self.grip_on[None] = 1
-        self.lift = lift
         self.time = 0.0
         return held
 
